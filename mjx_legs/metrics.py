@@ -1,0 +1,546 @@
+"""Per-trial metrics (SPEC §4) as pure JAX functions.
+
+Every function is written for ONE trial and is jit- and vmap-able; callers add the trial axis
+with ``jax.vmap``. Times, windows and leg masks may be traced; window lengths counted in records
+(``window``, ``hold_records``, ``n_legs``) are static Python ints.
+
+Conventions
+-----------
+- Legs are ordered ``[L1, ..., Lk, R1, ..., Rk]`` (k = n_legs / 2), index 1 = front-most.
+  Left = +y, forward = +x.
+- Recorded signals of one trial, ``T`` records at a constant interval ``dt_rec`` [s]:
+  ``t`` (T,) [s], ``o`` (T, L, 2) CPG outputs in [-1, 1], ``contact`` (T, L) bool,
+  ``pos`` (T, 3) [m] body position (world), ``yaw`` (T,) [rad] body heading,
+  ``up_z`` (T,) z-component of the body up vector, ``alpha`` (T, L).
+- Phase: SPEC's oscillator phase is ``cpg_phase(o) = atan2(o2, o1)``; with the lab's weights it
+  DECREASES in time. All lag and direction logic uses the advancing phase
+  ``theta = -atan2(o2, o1)``, which increases in time. "Leg j lags leg i by d" means
+  ``theta_i - theta_j = d (mod 2 pi)``.
+- Relative phase matrices are indexed ``[i, j]`` and hold the circular mean of
+  ``exp(1j * (theta_i - theta_j))``: angle ``A[i, j]`` > 0 means leg j lags leg i.
+- Times are matched to records with a half-record tolerance: a time ``s`` refers to the record
+  nearest to it (see ``_first_index_at``); ``+inf`` means "after the last record".
+- "Never" (no gait formed) is ``+inf``: medians and "fraction formed = isfinite" stay meaningful,
+  a censored trial sorts last. ``NaN`` means "not applicable" (e.g. re-adaptation time of a
+  trial without amputation).
+"""
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# --- Constants --------------------------------------------------------------------------------
+
+CYCLE_S = 1.0 / 1.4  # SPEC §1: the study walks at 1.4 Hz.
+LOCK_THRESHOLD = 0.9  # SPEC §4: pairwise locking index >= 0.9 ...
+LOCK_CYCLES = 2.0  # ... over about 2 cycles ...
+HOLD_S = 3.0  # ... held for 3 s.
+# Below this CPG amplitude |o| the phase atan2(o2, o1) is unreliable (the oscillator grows from a
+# 0.01 bias at the start, SPEC §1). Unreliable records contribute zero to locking means.
+MIN_AMP = 0.1
+# A locked pattern is a gait only if some active pair's mean relative phase is further than this
+# from 0: all legs locked in phase (what alpha = 0 gives, SPEC §5.6) is not a gait. pi/4 = an
+# eighth of a cycle, well outside the scatter of a locked in-phase pattern and well inside the
+# smallest template offset (a third of a cycle, bipod).
+MIN_SPREAD = np.pi / 4
+# Upright threshold: the robot fell if its up vector tilts more than 60 deg (up_z < cos 60 deg).
+FALL_UP_Z = 0.5
+# Steady-state averaging window: "converged alpha" = mean over the last 3 s before the
+# amputation and at the end (about 4 cycles). Speed, duty factor and phases use the same window.
+STEADY_S = 3.0
+
+# Gait classes returned by ``classify_gait`` (class id = index).
+GAIT_CLASSES = (
+    "none",
+    "in_phase",
+    "trot",
+    "bipod",
+    "tripod",
+    "wave_forward",
+    "wave_backward",
+)
+# A template score is the mean over active pairs of strength * cos(measured - template), in
+# [-1, 1]. 0.7 = every pair locked at the gait threshold (strength 0.9) and off by ~40 deg
+# (0.9 * cos 39 deg = 0.7); below it the pattern is "none".
+MIN_GAIT_SCORE = 0.7
+# A wave's per-neighbour lag must lie in [MIN_WAVE_LAG, pi - MIN_WAVE_LAG] (or its negative):
+# near 0 it is an in-phase pattern, near pi its direction is undefined (tripod/trot-like).
+MIN_WAVE_LAG = np.pi / 8
+# Grid points per wave direction for the lag fit: step (3 pi / 4) / 255 ~ 0.5 deg, so even the
+# 20-leg robot's pairs 9 legs apart are off by < 2.5 deg from the best lag.
+N_LAG_GRID = 256
+
+
+def window_records(dt_rec: float, cycles: float = LOCK_CYCLES, cycle_s: float = CYCLE_S) -> int:
+    """Locking window in records: ``cycles`` CPG cycles of ``cycle_s`` [s] at ``dt_rec`` [s].
+
+    2 cycles at 1.4 Hz with 27 Hz records -> 39 records.
+    """
+    return max(1, int(round(cycles * cycle_s / dt_rec)))
+
+
+def hold_records(dt_rec: float, hold_s: float = HOLD_S) -> int:
+    """Hold duration in records: ``hold_s`` [s] at ``dt_rec`` [s] (3 s at 27 Hz -> 81)."""
+    return max(1, int(round(hold_s / dt_rec)))
+
+
+# --- Time indexing ----------------------------------------------------------------------------
+
+
+def _first_index_at(t: jax.Array, time) -> jax.Array:
+    """Index of the first record at or after ``time`` with a half-record tolerance.
+
+    For a time within the record span this is the record nearest to it. Returns 0 for times
+    before the first record and T (one past the last) for times after it (e.g. +inf).
+    t: (T,) [s], constant interval; time: () [s], may be traced.
+    """
+    half = 0.5 * (t[1] - t[0])
+    return jnp.sum(t < jnp.asarray(time, t.dtype) - half).astype(jnp.int32)
+
+
+def _nearest_index(t: jax.Array, time) -> jax.Array:
+    """Record nearest to ``time`` (clipped into [0, T-1]). t: (T,) [s]; time: () [s]."""
+    return jnp.clip(_first_index_at(t, time), 0, t.shape[0] - 1)
+
+
+def _window_mask(t: jax.Array, t_start, t_end) -> jax.Array:
+    """(T,) bool: records from the one nearest t_start to the one nearest t_end, inclusive."""
+    k = jnp.arange(t.shape[0])
+    return (k >= _first_index_at(t, t_start)) & (k <= _first_index_at(t, t_end))
+
+
+def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of x (T, ...) over records where mask (T,) is true; NaN for an empty window."""
+    w = mask.astype(x.dtype).reshape(mask.shape + (1,) * (x.ndim - 1))
+    n = jnp.sum(mask)
+    return jnp.where(n > 0, jnp.sum(w * x, axis=0) / jnp.maximum(n, 1), jnp.nan)
+
+
+# --- Phase ------------------------------------------------------------------------------------
+
+
+def cpg_phase(o: jax.Array) -> jax.Array:
+    """SPEC's oscillator phase ``atan2(o2, o1)``: (T, L, 2) -> (T, L) [rad] in (-pi, pi].
+
+    With the lab's CPG weights this angle decreases in time (clockwise rotation).
+    """
+    return jnp.arctan2(o[..., 1], o[..., 0])
+
+
+def advancing_phase(o: jax.Array) -> jax.Array:
+    """Advancing phase ``theta = -atan2(o2, o1)``: (T, L, 2) -> (T, L) [rad], increases in time."""
+    return -cpg_phase(o)
+
+
+def cpg_amplitude(o: jax.Array) -> jax.Array:
+    """CPG amplitude ``|o|``: (T, L, 2) -> (T, L); phase unreliable where < MIN_AMP."""
+    return jnp.linalg.norm(o, axis=-1)
+
+
+def _unit_phasors(theta: jax.Array, valid: jax.Array | None) -> jax.Array:
+    """exp(1j theta) (T, L), zeroed where the phase is not valid."""
+    z = jnp.exp(1j * theta)
+    return z if valid is None else jnp.where(valid, z, 0.0)
+
+
+def windowed_phase_coherence(
+    theta: jax.Array, window: int, valid: jax.Array | None = None
+) -> jax.Array:
+    """Trailing-window mean of ``exp(1j (theta_i - theta_j))``.
+
+    theta: (T, L) [rad] advancing phase. window: records (static int). valid: (T, L) bool or
+    None; records where either leg's phase is invalid contribute 0. The sum over the window
+    [t - window + 1, t] is always divided by ``window`` (records before the start count as
+    invalid), so ``|result| <= fraction of valid records``: a window with a few unreliable
+    records can still pass the lock threshold, one with many cannot.
+
+    Returns (T, L, L) complex; ``angle`` is the mean relative phase (A[t, i, j] > 0: leg j lags
+    leg i), ``abs`` the locking index. Uses a cumulative sum over time: O(T L^2), no loop over
+    the window.
+    """
+    z = _unit_phasors(theta, valid)
+    pair = z[:, :, None] * jnp.conj(z)[:, None, :]  # (T, L, L)
+    csum = jnp.cumsum(pair, axis=0)
+    # csum[t] - csum[t - window]; before the start the cumulative sum is 0.
+    lagged = jnp.concatenate([jnp.zeros((window,) + pair.shape[1:], pair.dtype), csum[:-window]])
+    return (csum - lagged[: csum.shape[0]]) / window
+
+
+def locking_index(theta: jax.Array, window: int, valid: jax.Array | None = None) -> jax.Array:
+    """Pairwise locking index ``R_ij(t) = |trailing-window mean of exp(i(theta_i - theta_j))|``.
+
+    theta: (T, L) [rad]; window: records (static int, about 2 cycles: ``window_records``);
+    valid: optional (T, L) bool (see ``windowed_phase_coherence``). Returns (T, L, L) in [0, 1].
+    The first ``window - 1`` records have incomplete windows and are biased low.
+    """
+    return jnp.abs(windowed_phase_coherence(theta, window, valid))
+
+
+def _upper_pairs(active: jax.Array) -> jax.Array:
+    """(L, L) bool: pairs i < j with both legs active."""
+    n = active.shape[0]
+    return jnp.asarray(np.triu(np.ones((n, n), bool), 1)) & active[:, None] & active[None, :]
+
+
+# --- Gait-formed time -------------------------------------------------------------------------
+
+
+def gait_formed_time(
+    theta: jax.Array,
+    amp: jax.Array,
+    t: jax.Array,
+    active: jax.Array,
+    t_from,
+    window: int,
+    hold_records: int,
+    *,
+    threshold: float = LOCK_THRESHOLD,
+    min_spread: float = MIN_SPREAD,
+    min_amp: float = MIN_AMP,
+    t_until=jnp.inf,
+) -> jax.Array:
+    """First time a non-trivial gait is locked among the active legs and stays locked.
+
+    theta: (T, L) [rad] advancing phase; amp: (T, L) CPG amplitude |o|; t: (T,) [s];
+    active: (L,) bool (traced ok); t_from, t_until: () [s] (traced ok); window, hold_records:
+    records (static ints; ``window_records(dt)``, ``hold_records(dt)``).
+
+    Rule. A record k is *locked* when, over its trailing window [k - window + 1, k]:
+      - every pair of active legs has locking index >= ``threshold`` (phases with amp <
+        ``min_amp`` count as unlocked, see ``windowed_phase_coherence``), and
+      - the pattern is not the trivial in-phase one: at least one active pair's mean relative
+        phase |angle| > ``min_spread`` [rad].
+    The gait is formed at the first k such that records k .. k + hold_records - 1 are all locked,
+    the first window starts at or after ``t_from`` (so re-adaptation uses post-amputation data
+    only) and the last record of the hold is before ``t_until``. ``min_spread < 0`` disables the
+    in-phase exclusion (e.g. to accept two remaining legs locked in phase after an amputation).
+
+    Returns () [s]: the time of the first record of the first locked window, ``t[k - window +
+    1]`` — when the locked stretch began (>= t_from). Re-adaptation time after an amputation is
+    this minus the amputation time. ``+inf`` when never (also with fewer than 2 active legs).
+    Memory: O(T L^2) per trial (the windowed pair means); chunk large batches.
+    """
+    n_t = theta.shape[0]
+    coh = windowed_phase_coherence(theta, window, amp >= min_amp)
+    pairs = _upper_pairs(active)
+    locked = jnp.all(jnp.where(pairs, jnp.abs(coh) >= threshold, True), axis=(1, 2))
+    spread = jnp.any(jnp.where(pairs, jnp.abs(jnp.angle(coh)) > min_spread, False), axis=(1, 2))
+    ok = locked & spread & jnp.any(pairs)
+
+    # held[k]: ok over records k .. k + hold - 1, from a cumulative count (c[k] = sum ok[:k]).
+    count = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(ok.astype(jnp.int32))])
+    k = jnp.arange(n_t)
+    end = k + hold_records  # one past the hold's last record
+    held = (end <= n_t) & (count[jnp.minimum(end, n_t)] - count[k] == hold_records)
+    start = k - window + 1  # first record of k's trailing window
+    eligible = (
+        held
+        & (start >= _first_index_at(t, t_from))
+        & (end <= _first_index_at(t, t_until))
+        & (start >= 0)
+    )
+    first = jnp.argmax(eligible)
+    return jnp.where(jnp.any(eligible), t[jnp.maximum(first - window + 1, 0)], jnp.inf)
+
+
+# --- Window metrics ---------------------------------------------------------------------------
+
+
+def forward_speed(pos: jax.Array, yaw0, t: jax.Array, t_start, t_end) -> jax.Array:
+    """Speed along a fixed heading between two records [m/s].
+
+    pos: (T, 3) [m] body position; yaw0: () [rad] heading that defines "forward" (the caller
+    chooses; ``trial_metrics`` uses the heading at the first record of the trial, SPEC "initial
+    heading"); t: (T,) [s]; t_start, t_end: () [s] (traced ok), matched to the nearest records.
+    Returns (displacement(i_end) - displacement(i_start)) . (cos yaw0, sin yaw0) / elapsed time;
+    NaN if both times map to the same record.
+    """
+    i0, i1 = _nearest_index(t, t_start), _nearest_index(t, t_end)
+    heading = jnp.stack([jnp.cos(yaw0), jnp.sin(yaw0)])
+    along = jnp.dot(pos[i1, :2] - pos[i0, :2], heading)
+    elapsed = t[i1] - t[i0]
+    return jnp.where(elapsed > 0, along / jnp.where(elapsed > 0, elapsed, 1.0), jnp.nan)
+
+
+def relative_phase_matrix(
+    theta: jax.Array,
+    t: jax.Array,
+    active: jax.Array,
+    t_start,
+    t_end,
+    valid: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array]:
+    """Circular mean relative phase over a time window.
+
+    theta: (T, L) [rad] advancing phase; t: (T,) [s]; active: (L,) bool; t_start, t_end: () [s]
+    (records nearest to them, inclusive); valid: optional (T, L) bool (e.g. amp >= MIN_AMP);
+    invalid records contribute 0 and the mean divides by the window's record count.
+
+    Returns (angle, strength), each (L, L): angle [rad] in (-pi, pi] of the mean of
+    exp(1j (theta_i - theta_j)) (> 0: leg j lags leg i), strength its modulus in [0, 1].
+    Pairs with an inactive leg get angle 0 and strength 0.
+    """
+    w = _window_mask(t, t_start, t_end)
+    z = _unit_phasors(theta, valid) * w[:, None]
+    m = jnp.einsum("ti,tj->ij", z, jnp.conj(z)) / jnp.maximum(jnp.sum(w), 1)
+    both = active[:, None] & active[None, :]
+    return jnp.where(both, jnp.angle(m), 0.0), jnp.where(both, jnp.abs(m), 0.0)
+
+
+def duty_factor(contact: jax.Array, t: jax.Array, t_start, t_end) -> jax.Array:
+    """Stance fraction per leg over a window: contact (T, L) bool, t (T,) [s] -> (L,) in [0, 1].
+
+    Records nearest t_start .. nearest t_end, inclusive; NaN for an empty window.
+    """
+    return _masked_mean(contact.astype(jnp.float32), _window_mask(t, t_start, t_end))
+
+
+def window_mean(x: jax.Array, t: jax.Array, t_start, t_end) -> jax.Array:
+    """Mean of x (T, ...) over records nearest t_start .. nearest t_end (e.g. converged alpha)."""
+    return _masked_mean(x, _window_mask(t, t_start, t_end))
+
+
+# --- Failure flags ----------------------------------------------------------------------------
+
+
+def fell(up_z: jax.Array, threshold: float = FALL_UP_Z) -> jax.Array:
+    """() bool: the body's up_z (T,) dropped below ``threshold`` (cos 60 deg) at any record."""
+    return jnp.any(up_z < threshold)
+
+
+def diverged(*signals: jax.Array) -> jax.Array:
+    """() bool: any NaN or inf in any of the given arrays (e.g. pos (T, 3))."""
+    return jnp.any(jnp.stack([jnp.any(~jnp.isfinite(s)) for s in signals]))
+
+
+# --- Gait classification ----------------------------------------------------------------------
+
+
+class GaitClass(NamedTuple):
+    """Result of ``classify_gait`` (a pytree, so it batches under vmap)."""
+
+    class_id: jax.Array  # () int32, index into GAIT_CLASSES
+    score: jax.Array  # () best template score in [-1, 1] (even if below the threshold)
+    scores: jax.Array  # (len(GAIT_CLASSES),) per class; -inf where not applicable; [0] = threshold
+    wave_lag: (
+        jax.Array
+    )  # () [rad] fitted lag of the better wave (theta_behind - theta_front); NaN < 6 legs
+
+
+def _side_and_segment(n_legs: int) -> tuple[np.ndarray, np.ndarray]:
+    k = n_legs // 2
+    side = np.repeat([0, 1], k)  # 0 = left, 1 = right
+    seg = np.tile(np.arange(k), 2)  # 0 = front-most pair
+    return side, seg
+
+
+def gait_templates(n_legs: int) -> dict[str, np.ndarray]:
+    """Fixed phase templates per class for ``n_legs`` (static): name -> (variants, L) [rad].
+
+    Template phases are advancing phases (leg with a larger value leads). Only classes that apply
+    to ``n_legs`` are present; waves are fitted separately (see ``classify_gait``).
+    """
+    out = {"in_phase": np.zeros((1, n_legs))}
+    pi = np.pi
+    if n_legs == 4:
+        # [L1, L2, R1, R2]: diagonal pairs L1-R2 and R1-L2 together, pairs in antiphase.
+        out["trot"] = np.array([[0, pi, pi, 0]])
+    if n_legs == 6:
+        # [L1, L2, L3, R1, R2, R3]; groups A = {L1, R3}, B = {L2, R2}, C = {R1, L3} a third of a
+        # cycle apart. The two orderings (A, B, C) and (A, C, B) are each other's mirror image;
+        # cyclic shifts are global phase shifts.
+        g = 2 * pi / 3
+        out["bipod"] = np.array([[0, g, 2 * g, 2 * g, g, 0], [0, -g, -2 * g, -2 * g, -g, 0]])
+        # {L1, R2, L3} vs {R1, L2, R3} in antiphase (mirror-symmetric).
+        out["tripod"] = np.array([[0, pi, 0, pi, 0, pi]])
+    return out
+
+
+def classify_gait(
+    rel_angle: jax.Array,
+    strength: jax.Array,
+    n_legs: int,
+    active: jax.Array,
+    *,
+    min_score: float = MIN_GAIT_SCORE,
+    min_wave_lag: float = MIN_WAVE_LAG,
+    n_lag_grid: int = N_LAG_GRID,
+) -> GaitClass:
+    """Nearest phase template of a relative phase matrix (SPEC §4 gait types).
+
+    rel_angle, strength: (L, L) from ``relative_phase_matrix``; n_legs: static int (= L);
+    active: (L,) bool (traced ok) — only pairs of active legs count, so after an amputation every
+    template is scored on the remaining legs.
+
+    Score of a template with leg phases phi (L,): mean over active pairs i < j of
+    ``strength_ij * cos(rel_angle_ij - (phi_i - phi_j))``, maximised over the template's
+    variants. Templates by leg count:
+      - in_phase (all): all legs together.
+      - trot (4): L1 with R2, R1 with L2, the two pairs in antiphase.
+      - bipod (6): {L1, R3}, {L2, R2}, {R1, L3} a third of a cycle apart, either ordering.
+      - tripod (6): {L1, R2, L3} vs {R1, L2, R3} in antiphase.
+      - wave_forward / wave_backward (>= 6): phi = seg * lag on the left, seg * lag + c on the
+        right (seg = 0 at the front). lag = theta_behind - theta_front per neighbour; lag > 0: each
+        leg lags the leg behind it, the wave runs from the hind legs to the front ("forward",
+        millipede-like); lag < 0: "backward". |lag| is fitted on a grid over [min_wave_lag,
+        pi - min_wave_lag] (direction is undefined near 0 and pi), the contralateral offset c in
+        closed form.
+    The best class wins if its score > ``min_score``, otherwise "none" (class 0).
+    """
+    side, seg = _side_and_segment(n_legs)
+    pairs = _upper_pairs(active)
+    n_pairs = jnp.maximum(jnp.sum(pairs), 1)
+    m = jnp.where(pairs, strength * jnp.exp(1j * rel_angle), 0.0)  # (L, L) complex
+
+    def template_score(phi: np.ndarray) -> jax.Array:
+        rot = jnp.asarray(np.exp(-1j * (phi[:, :, None] - phi[:, None, :])), jnp.complex64)
+        return jnp.max(jnp.real(jnp.sum(m * rot, axis=(1, 2)))) / n_pairs
+
+    templates = gait_templates(n_legs)
+    neg_inf = jnp.array(-jnp.inf, jnp.float32)
+    scores = {name: template_score(phi) for name, phi in templates.items()}
+
+    wave_lag = jnp.array(jnp.nan, jnp.float32)
+    if n_legs >= 6:
+        lags = np.linspace(min_wave_lag, np.pi - min_wave_lag, n_lag_grid)
+        dseg = (seg[:, None] - seg[None, :]).astype(np.float64)
+        same = jnp.asarray(side[:, None] == side[None, :])
+        # pairs i < j on different sides have i left, j right: template = dseg * lag - c, and
+        # max over c of Re(e^{ic} sum m e^{-i dseg lag}) is |sum m e^{-i dseg lag}|.
+        best = {}
+        for name, sign in (("wave_forward", 1.0), ("wave_backward", -1.0)):
+            rot = np.exp(-1j * dseg[None] * (sign * lags)[:, None, None])  # (grid, L, L)
+            rot = jnp.asarray(rot, jnp.complex64)
+            terms = m[None] * rot  # (grid, L, L)
+            ipsi = jnp.real(jnp.sum(jnp.where(same, terms, 0.0), axis=(1, 2)))
+            contra = jnp.abs(jnp.sum(jnp.where(same, 0.0, terms), axis=(1, 2)))
+            s = (ipsi + contra) / n_pairs
+            scores[name] = jnp.max(s)
+            best[name] = sign * jnp.asarray(lags, jnp.float32)[jnp.argmax(s)]
+        wave_lag = jnp.where(
+            scores["wave_forward"] >= scores["wave_backward"],
+            best["wave_forward"],
+            best["wave_backward"],
+        )
+
+    vec = jnp.stack(
+        [jnp.array(min_score, jnp.float32)]
+        + [scores.get(name, neg_inf).astype(jnp.float32) for name in GAIT_CLASSES[1:]]
+    )
+    return GaitClass(
+        class_id=jnp.argmax(vec).astype(jnp.int32),
+        score=jnp.max(vec[1:]),
+        scores=vec,
+        wave_lag=wave_lag,
+    )
+
+
+# --- All metrics of one trial -----------------------------------------------------------------
+
+
+def trial_metrics(
+    record: dict,
+    n_legs: int,
+    dt_rec: float,
+    amputation_time,
+    active_after: jax.Array,
+    *,
+    steady_s: float = STEADY_S,
+    lock_cycles: float = LOCK_CYCLES,
+    hold_s: float = HOLD_S,
+    min_spread: float = MIN_SPREAD,
+    fall_up_z: float = FALL_UP_Z,
+) -> dict:
+    """All SPEC §4 metrics of one trial as a flat dict of arrays.
+
+    record: {"t": (T,) [s], "o": (T, L, 2), "contact": (T, L) bool, "pos": (T, 3) [m],
+    "yaw": (T,) [rad], "up_z": (T,), "alpha": (T, L)}; n_legs = L and dt_rec [s] static;
+    amputation_time: () [s], traced ok; ``+inf`` or any time at or after the last record (e.g.
+    the horizon) means no amputation;
+    active_after: (L,) bool, legs still active after the amputation (ignored without one).
+
+    Keyword settings (static): steady_s [s] window length below; lock_cycles, hold_s, min_spread
+    as in ``gait_formed_time``; fall_up_z as in ``fell``.
+
+    Windows (each ``n = round(steady_s / dt_rec)`` records, 3 s by default):
+      - "pre": the last n records before the amputation; without an amputation, the last n
+        records of the trial. All legs active.
+      - "end": the last n records of the trial, starting no earlier than the amputation.
+        Active legs = active_after if amputated, else all.
+
+    Keys:
+      speed_pre, speed_end: () [m/s] along the heading at the first record (``forward_speed``).
+      heading_change: () [rad] yaw(last) - yaw(first), wrapped to (-pi, pi].
+      gait_time: () [s] ``gait_formed_time`` from the start with all legs, hold ending before the
+        amputation; +inf if never.
+      readapt_time: () [s] after the amputation, ``gait_formed_time(active_after, t_from =
+        amputation) - amputation_time``; +inf if never, NaN without an amputation.
+      alpha_pre, alpha_end: (L,) mean alpha over the windows (converged alpha).
+      duty_pre, duty_end: (L,) stance fraction over the windows.
+      rel_phase_pre, rel_strength_pre, rel_phase_end, rel_strength_end: (L, L)
+        (``relative_phase_matrix``; [rad] and [0, 1]).
+      gait_class_pre, gait_class_end: () int32 into GAIT_CLASSES; gait_score_*: () score;
+        wave_lag_*: () [rad] (``classify_gait``).
+      fell, diverged: () bool over the whole trial (``fell`` on up_z; ``diverged`` on pos, o,
+        up_z, alpha).
+    """
+    t, o, pos = record["t"], record["o"], record["pos"]
+    if o.shape[1] != n_legs:
+        raise ValueError(f"record has {o.shape[1]} legs, expected {n_legs}")
+    theta, amp = advancing_phase(o), cpg_amplitude(o)
+    valid = amp >= MIN_AMP
+    t_amp = jnp.asarray(amputation_time, t.dtype)
+    t_last = t[-1]
+    # An amputation at or after the last record (e.g. +inf or the horizon) leaves nothing to
+    # measure after it: treated as no amputation.
+    amputated = t_amp < t_last - 0.5 * dt_rec
+    all_legs = jnp.ones(n_legs, bool)
+    active_end = jnp.where(amputated, active_after, all_legs)
+    win, hold = window_records(dt_rec, lock_cycles), hold_records(dt_rec, hold_s)
+
+    # Windows: n records ending at the last record before cut ("pre") / the last record ("end").
+    span = (round(steady_s / dt_rec) - 1) * dt_rec
+    pre_last = jnp.where(amputated, t_amp - dt_rec, t_last)
+    pre = (pre_last - span, pre_last)
+    end_first = t_last - span
+    end = (jnp.where(amputated, jnp.maximum(end_first, t_amp), end_first), t_last)
+
+    rel_pre = relative_phase_matrix(theta, t, all_legs, *pre, valid=valid)
+    rel_end = relative_phase_matrix(theta, t, active_end, *end, valid=valid)
+    cls_pre = classify_gait(*rel_pre, n_legs, all_legs)
+    cls_end = classify_gait(*rel_end, n_legs, active_end)
+
+    formed = functools.partial(
+        gait_formed_time, window=win, hold_records=hold, min_spread=min_spread
+    )
+    gait_time = formed(theta, amp, t, all_legs, t[0], t_until=jnp.where(amputated, t_amp, jnp.inf))
+    regait = formed(theta, amp, t, active_after, t_amp)
+    readapt = jnp.where(amputated, regait - t_amp, jnp.nan)
+
+    yaw = record["yaw"]
+    return {
+        "speed_pre": forward_speed(pos, yaw[0], t, *pre),
+        "speed_end": forward_speed(pos, yaw[0], t, *end),
+        "heading_change": jnp.angle(jnp.exp(1j * (yaw[-1] - yaw[0]))),
+        "gait_time": gait_time,
+        "readapt_time": readapt,
+        "alpha_pre": window_mean(record["alpha"], t, *pre),
+        "alpha_end": window_mean(record["alpha"], t, *end),
+        "duty_pre": duty_factor(record["contact"], t, *pre),
+        "duty_end": duty_factor(record["contact"], t, *end),
+        "rel_phase_pre": rel_pre[0],
+        "rel_strength_pre": rel_pre[1],
+        "rel_phase_end": rel_end[0],
+        "rel_strength_end": rel_end[1],
+        "gait_class_pre": cls_pre.class_id,
+        "gait_score_pre": cls_pre.score,
+        "wave_lag_pre": cls_pre.wave_lag,
+        "gait_class_end": cls_end.class_id,
+        "gait_score_end": cls_end.score,
+        "wave_lag_end": cls_end.wave_lag,
+        "fell": fell(record["up_z"], fall_up_z),
+        "diverged": diverged(pos, o, record["up_z"], record["alpha"]),
+    }

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Set up mjx_legs in ./.venv (Python 3.12) if needed, then run one of:
+#   bash run.sh            a small study on CPU: results and figures under results/quick
+#   bash run.sh test       the test suite
+#   bash run.sh -- CMD...  any command inside the environment (e.g. bash run.sh -- mjx-legs walk --legs 6)
+set -euo pipefail
+cd "$(dirname "$0")"
+
+find_python() {
+  for c in python3.12 python3.13 python3; do
+    if command -v "$c" >/dev/null 2>&1 &&
+      "$c" -c 'import sys; sys.exit(not (3, 12) <= sys.version_info[:2] < (3, 14))' 2>/dev/null; then
+      echo "$c"; return
+    fi
+  done
+  # pyenv installs without a global shim
+  if command -v pyenv >/dev/null 2>&1; then
+    for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[23]\.' | sort -rV); do
+      echo "env PYENV_VERSION=$v python3"; return
+    done
+  fi
+  echo "mjx_legs needs Python 3.12 or 3.13 (jax >= 0.11.2); none found" >&2
+  exit 1
+}
+
+if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c 'import mjx_legs, pytest' 2>/dev/null; then
+  py=$(find_python)
+  $py -m venv .venv
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e ".[test]"
+fi
+export PATH="$PWD/.venv/bin:$PATH"
+# MJX compiles each model shape once; keep compiled programs between runs.
+export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}"
+
+case "${1:-study}" in
+  study) shift || true; exec python -m mjx_legs.cli study --preset quick --out results/quick "$@" ;;
+  test) shift; exec python -m pytest "$@" ;;
+  --) shift; exec "$@" ;;
+  *) echo "usage: bash run.sh [study|test|-- CMD...]" >&2; exit 2 ;;
+esac
