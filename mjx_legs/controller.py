@@ -86,6 +86,27 @@ def mode_params(
     return p
 
 
+UNIT_INTERVAL_FIELDS = ("a_slow", "a_fast", "b_slow", "b_fast", "gamma")
+
+
+def validate_params(p: ControllerParams) -> ControllerParams:
+    """Check host-side (numpy) parameters; raises ``ValueError`` naming the field and value.
+
+    Retention factors, learning rates and gamma must lie in [0, 1]; alpha_fixed must be >= 0.
+    Works on scalars or arrays of values (every element is checked).
+    """
+    for name in UNIT_INTERVAL_FIELDS:
+        v = np.asarray(getattr(p, name), float)
+        bad = v[~((v >= 0.0) & (v <= 1.0))]
+        if bad.size:
+            raise ValueError(f"{name} must be in [0, 1], got {float(bad.flat[0])}")
+    v = np.asarray(p.alpha_fixed, float)
+    bad = v[~((v >= 0.0) & np.isfinite(v))]
+    if bad.size:
+        raise ValueError(f"alpha_fixed must be a finite number >= 0, got {float(bad.flat[0])}")
+    return p
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class LegState:
@@ -156,7 +177,7 @@ def motor_commands(
 
 
 def command_to_angle(cmd: jax.Array, ranges: jax.Array | np.ndarray) -> jax.Array:
-    """Normalized commands (..., 3) -> joint targets [rad], mapped linearly onto ``ranges`` (3, 2)."""
+    """Normalized commands (..., 3) -> joint targets [rad], linear onto ``ranges`` (3, 2)."""
     lo, hi = ranges[:, 0], ranges[:, 1]
     return lo + (jnp.clip(cmd, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
 

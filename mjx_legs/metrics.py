@@ -544,3 +544,17 @@ def trial_metrics(
         "fell": fell(record["up_z"], fall_up_z),
         "diverged": diverged(pos, o, record["up_z"], record["alpha"]),
     }
+
+
+def rollout_metrics(record, times: np.ndarray, disabled: jax.Array, amputation_time) -> dict:
+    """``trial_metrics`` of one :class:`mjx_legs.rollout.Record`.
+
+    times: (T,) [s] ``settings.record_times()`` (static); disabled: (L,) 1 for amputated legs;
+    amputation_time: () [s]. A trial with no disabled leg counts as not amputated.
+    """
+    disabled = jnp.asarray(disabled) > 0.5
+    t_amp = jnp.where(jnp.any(disabled), amputation_time, jnp.inf)
+    fields = {k: getattr(record, k) for k in ("o", "contact", "pos", "yaw", "up_z", "alpha")}
+    fields["t"] = jnp.asarray(times, jnp.float32)
+    dt_rec = float(times[1] - times[0]) if len(times) > 1 else float(times[0])
+    return trial_metrics(fields, record.o.shape[1], dt_rec, t_amp, ~disabled)

@@ -117,6 +117,33 @@ def leg_names(n_legs: int) -> tuple[str, ...]:
     return tuple(f"L{i}" for i in range(1, k + 1)) + tuple(f"R{i}" for i in range(1, k + 1))
 
 
+def parse_legs(spec: str | list[str] | tuple[str, ...], n_legs: int) -> tuple[int, ...]:
+    """Leg names (``"L1,R3"`` or ``["L1", "R3"]``) -> sorted leg indices, validated.
+
+    Raises ``ValueError`` naming the offending value for an unknown or repeated leg, or for
+    more than half of the legs (the study disables at most n_legs / 2).
+    """
+    names = leg_names(n_legs)
+    items = spec.split(",") if isinstance(spec, str) else list(spec)
+    items = [str(x).strip().upper() for x in items if str(x).strip()]
+    index = []
+    for item in items:
+        if item not in names:
+            raise ValueError(
+                f"unknown leg {item!r} for a {n_legs}-legged robot; legs are "
+                f"L1..L{n_legs // 2} and R1..R{n_legs // 2}"
+            )
+        if names.index(item) in index:
+            raise ValueError(f"leg {item!r} is named twice in {spec!r}")
+        index.append(names.index(item))
+    if len(index) > n_legs // 2:
+        raise ValueError(
+            f"{len(index)} legs to disable ({','.join(items)}) but a {n_legs}-legged robot may "
+            f"lose at most {n_legs // 2} (half of its legs)"
+        )
+    return tuple(sorted(index))
+
+
 # ------------------------------------------------------------------------------------------
 # MJCF generation
 # ------------------------------------------------------------------------------------------
@@ -269,7 +296,10 @@ def _leg_qpos_adr(m: mujoco.MjModel, names: tuple[str, ...]) -> np.ndarray:
     """(L, 3) qpos addresses of TC, CTr, FTi for each leg."""
     return np.array(
         [
-            [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_{j}")] for j in JOINTS]
+            [
+                m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_{j}")]
+                for j in JOINTS
+            ]
             for n in names
         ]
     )
@@ -341,19 +371,25 @@ class Robot:
     def touch_adr(self) -> np.ndarray:
         """(L,) sensordata addresses of the foot touch sensors."""
         m = self.mj_model
-        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_touch") for n in self.leg_names]
+        ids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_touch") for n in self.leg_names
+        ]
         return np.asarray(m.sensor_adr[ids])
 
     @functools.cached_property
     def root_body(self) -> int:
-        return mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, f"seg{self.n_segments // 2}")
+        return mujoco.mj_name2id(
+            self.mj_model, mujoco.mjtObj.mjOBJ_BODY, f"seg{self.n_segments // 2}"
+        )
 
     @functools.cached_property
     def n_segments(self) -> int:
         return sum(
             1
             for b in range(self.mj_model.nbody)
-            if (mujoco.mj_id2name(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith("seg")
+            if (mujoco.mj_id2name(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(
+                "seg"
+            )
         )
 
     @functools.cached_property

@@ -198,7 +198,9 @@ def make_rollout(robot: Robot, settings: Settings) -> Callable[[TrialParams, jax
 
     def physics(model, data, targets):
         data = data.replace(ctrl=data.ctrl.at[act].set(targets))
-        data, _ = jax.lax.scan(lambda d, _: (mjx.step(model, d), None), data, None, settings.substeps)
+        data, _ = jax.lax.scan(
+            lambda d, _: (mjx.step(model, d), None), data, None, settings.substeps
+        )
         return data
 
     def rollout(params: TrialParams, key: jax.Array) -> Record:
@@ -219,7 +221,10 @@ def make_rollout(robot: Robot, settings: Settings) -> Callable[[TrialParams, jax
         data = mjx.forward(model, data)
         legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(n_legs))
         targets = ctl.command_to_angle(
-            jax.vmap(lambda s: ctl.motor_commands(s.o, s.psi, params.controller.lift_sign)[1])(legs), ranges
+            jax.vmap(lambda s: ctl.motor_commands(s.o, s.psi, params.controller.lift_sign)[1])(
+                legs
+            ),
+            ranges,
         )  # (L, 3) the neutral posture
         disabled = params.disabled > 0.5
         lift = params.amputation_mode < 0.5

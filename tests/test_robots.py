@@ -123,8 +123,12 @@ def test_mjx_matches_c_engine(n):
     r, c_qpos, c_touch, j_qpos, j_touch = _mjx_vs_c(n)
     np.testing.assert_allclose(j_qpos[:, :3], c_qpos[:, :3], atol=3e-3, err_msg="root position [m]")
     legs = r.leg_qpos_adr.ravel()
-    np.testing.assert_allclose(j_qpos[:, legs], c_qpos[:, legs], atol=2e-2, err_msg="leg joints [rad]")
+    np.testing.assert_allclose(
+        j_qpos[:, legs], c_qpos[:, legs], atol=2e-2, err_msg="leg joints [rad]"
+    )
     scale = r.weight_per_leg
     err = np.abs(j_touch - c_touch) / scale
-    assert np.mean(err) < 0.05, f"mean foot-load difference {np.mean(err):.3f} of the weight per leg"
+    assert np.mean(err) < 0.05, (
+        f"mean foot-load difference {np.mean(err):.3f} of the weight per leg"
+    )
     assert np.all(np.isfinite(j_qpos))

@@ -1,0 +1,640 @@
+"""Benchmark of the closed loop as users run it, on CPU or GPU, against the C-engine peer.
+
+One command::
+
+    python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --peer --out b.json
+
+For each robot and batch size it compiles ``jax.jit(jax.vmap(make_rollout(robot, settings)))``
+with default :class:`mjx_legs.rollout.Settings` (controller + learning + sensing + physics
+substeps + recording; flags override the knobs), a flat batch of (params, key) as sweeps run it,
+and reports:
+
+- ``lower_s``, ``compile_s``: tracing + lowering, and XLA compilation, timed apart from running;
+  ``cache_hits``: persistent-cache hits during that compilation (only with ``--cache DIR``);
+- ``first_call_s``: the first call of the compiled program (not used for throughput);
+- ``steps_per_s``: robot-steps per wall second, physics steps x trials / wall s of one call of
+  the already-compiled program (median of repeated calls, ``block_until_ready``);
+- ``sim_s_per_s``: simulated seconds per wall second, trials x seconds / wall s;
+- ``speedup_vs_b1``: steps_per_s relative to batch 1 of the same robot;
+  ``leg_steps_per_s``: steps_per_s x legs (compares robots of different size);
+- ``program_mb``: XLA's peak memory estimate of the compiled program (per row);
+  ``peak_mb``: the device's ``peak_bytes_in_use`` (GPU), else the process's max RSS (CPU);
+  both are process-lifetime peaks, so a row can show an earlier, larger row's peak.
+
+With ``--peer`` the same controller and MJCF run on the MuJoCo C engine over a thread pool
+(:mod:`benchmarks.cpu_peer`) at several thread counts, and the ratio MJX / peer is reported at
+each robot's largest batch; the agreement of the two (noise off, same start) is checked over
+the first ``CHECK_TICKS`` ticks. The table is printed last; ``--out`` gets JSON and CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import functools
+import gc
+import importlib.metadata
+import json
+import math
+import os
+import pathlib
+import platform
+import resource
+import statistics
+import sys
+import time
+
+if __package__ in (None, ""):  # run as a script: python benchmarks/bench.py
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from benchmarks import cpu_peer
+from mjx_legs import controller as ctl
+from mjx_legs import rollout as rl
+from mjx_legs.robots import load_robot
+
+# --- Constants ------------------------------------------------------------------------------
+# Default horizon of a trial [s]: throughput is steady state, so the horizon only has to make
+# one call long enough to time (2 s = 54 ticks = 432 physics steps at the default substeps).
+DEFAULT_SECONDS = 2.0
+# Without --batches, batch sizes grow by --batch-factor from 1 up to --max-batch or the first
+# out-of-memory error. Default ceilings: a GPU holds 16 K trials of the 20-legged robot with a
+# short horizon; on CPU throughput levels off by batch 32-128 (MJX_NOTES.md) and larger
+# batches only take longer.
+DEFAULT_MAX_BATCH = {"gpu": 16384, "cpu": 64}
+# Timed repeats of a compiled call: at least one, more until MIN_TIMED_S of wall time is
+# accumulated (median reported), at most MAX_TIMED_REPS.
+MIN_TIMED_S = 1.0
+MAX_TIMED_REPS = 10
+# Peer trials per worker thread: enough that every thread stays busy through a tick and the
+# host-side numpy controller (one vectorized call per tick) is amortized over many trials.
+PEER_TRIALS_PER_THREAD = 8
+# Agreement check: compare MJX and the peer over the first CHECK_TICKS controller ticks
+# (10 ticks = 0.37 s = 80 physics steps). Later, float32 round-off (MJX) against float64 (C)
+# is amplified at contact events and the trajectories part, as any two chaotic runs would.
+CHECK_TICKS = 10
+# Feedback strength of the second agreement run (fixed alpha): adaptive alpha is ~1e-2 during
+# the first ticks, so only a strong fixed alpha makes the foot loads steer the CPG from tick 1.
+CHECK_ALPHA = 1.0
+# Max |MJX - peer| allowed over CHECK_TICKS (tests/test_benchmarks.py). Measured on the
+# 4-legged robot (2-core CPU, jax 0.11.2): pos 9e-8 m, o 3e-7, load 1e-5, alpha 6e-8; with
+# MJX in float64 the two agree to 1e-15, so what is left is float32 round-off. The bounds
+# are ~100x the measured values and still far below what a real mismatch gives: the CPG
+# output moves ~0.04 per tick (an off-by-one tick gives ~4e-2), a body at walking speed moves
+# ~4 mm per tick, and alpha moves by ~5e-3 e per tick.
+AGREEMENT_ATOL = {"pos": 1e-5, "o": 1e-4, "load": 1e-3, "alpha": 1e-5}
+COMPARED = tuple(AGREEMENT_ATOL)
+# XLA's out-of-memory errors carry one of these (GPU: RESOURCE_EXHAUSTED; CPU: allocation).
+OOM_MARKERS = ("RESOURCE_EXHAUSTED", "Out of memory", "out of memory", "Resource exhausted")
+MB = 1024**2
+
+# --- Persistent compilation cache events (counted per compilation) --------------------------
+_CACHE_EVENTS = {"/jax/compilation_cache/cache_hits": 0, "/jax/compilation_cache/cache_misses": 0}
+
+
+def _count_cache_event(event: str, **_kwargs) -> None:
+    if event in _CACHE_EVENTS:
+        _CACHE_EVENTS[event] += 1
+
+
+jax.monitoring.register_event_listener(_count_cache_event)
+
+
+# ------------------------------------------------------------------------------------------
+# Environment
+# ------------------------------------------------------------------------------------------
+
+
+def environment() -> dict:
+    """Device, versions, cores and load of this run (printed first, stored in the JSON)."""
+    dev = jax.devices()[0]
+    return dict(
+        device_kind=dev.device_kind,
+        platform=dev.platform,
+        n_devices=jax.device_count(),
+        jax=jax.__version__,
+        jaxlib=importlib.metadata.version("jaxlib"),
+        mujoco=mujoco.__version__,
+        mujoco_mjx=importlib.metadata.version("mujoco-mjx"),
+        python=platform.python_version(),
+        cpu_count=os.cpu_count(),
+        host_cores=cpu_peer.host_cores(),
+        cpu_model=_cpu_model(),
+        load_avg_1min=round(os.getloadavg()[0], 2),
+        x64=bool(jax.config.jax_enable_x64),
+        compilation_cache=jax.config.jax_compilation_cache_dir
+        if jax.config.jax_enable_compilation_cache
+        else None,
+        time=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    )
+
+
+def _cpu_model() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def _peak_memory_mb() -> tuple[float, str]:
+    """(peak memory [MB], its source): device peak_bytes_in_use, else the process max RSS."""
+    stats = jax.devices()[0].memory_stats() or {}
+    if "peak_bytes_in_use" in stats:
+        return stats["peak_bytes_in_use"] / MB, "device_peak"
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / MB, "process_maxrss"
+
+
+def _is_oom(e: BaseException) -> bool:
+    return any(m in str(e) for m in OOM_MARKERS)
+
+
+# ------------------------------------------------------------------------------------------
+# MJX
+# ------------------------------------------------------------------------------------------
+
+
+def batched(tree, batch: int):
+    """Stack ``batch`` copies of every leaf: a flat batch of trials, as a sweep builds it."""
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), tree)
+
+
+def trial_keys(batch: int, seed: int = 0) -> jax.Array:
+    """(batch,) one PRNG key per trial."""
+    return jax.random.split(jax.random.PRNGKey(seed), batch)
+
+
+@dataclasses.dataclass(frozen=True)
+class Compiled:
+    """A compiled ``jit(vmap(rollout))`` for one (robot, settings, batch) and its compile cost."""
+
+    fn: jax.stages.Compiled
+    lower_s: float
+    compile_s: float
+    cache_hits: int
+    cache_misses: int
+    program_mb: float | None
+
+
+@functools.cache
+def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
+    """Lower and compile the batched closed loop (cached per process, so tests share it)."""
+    robot = load_robot(n_legs)
+    fn = jax.jit(jax.vmap(rl.make_rollout(robot, settings)))
+    params = batched(rl.default_params(robot), batch)
+    keys = trial_keys(batch)
+    t0 = time.perf_counter()
+    lowered = fn.lower(params, keys)
+    t1 = time.perf_counter()
+    hits0, miss0 = _CACHE_EVENTS.values()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    hits1, miss1 = _CACHE_EVENTS.values()
+    return Compiled(
+        fn=compiled,
+        lower_s=t1 - t0,
+        compile_s=t2 - t1,
+        cache_hits=hits1 - hits0,
+        cache_misses=miss1 - miss0,
+        program_mb=_program_mb(compiled),
+    )
+
+
+def _program_mb(compiled: jax.stages.Compiled) -> float | None:
+    try:
+        ma = compiled.memory_analysis()
+    except Exception:  # not every backend implements it
+        return None
+    if ma is None:
+        return None
+    peak = getattr(ma, "peak_memory_in_bytes", 0)
+    if not peak:
+        peak = (
+            ma.argument_size_in_bytes
+            + ma.output_size_in_bytes
+            + ma.temp_size_in_bytes
+            - ma.alias_size_in_bytes
+        )
+    return peak / MB
+
+
+def time_calls(call, min_s: float = MIN_TIMED_S, max_reps: int = MAX_TIMED_REPS):
+    """(first call [s], timed calls [s]): ``call()`` once to warm up, then repeatedly."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(call())
+    first = time.perf_counter() - t0
+    times: list[float] = []
+    while not times or (sum(times) < min_s and len(times) < max_reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(call())
+        times.append(time.perf_counter() - t0)
+    return first, times
+
+
+def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> dict:
+    """One MJX row: compile, then time the compiled call of ``batch`` trials."""
+    row: dict = dict(engine="mjx", legs=n_legs, batch=batch, status="ok")
+    try:
+        c = compile_rollout(n_legs, settings, batch)
+        robot = load_robot(n_legs)
+        params = jax.device_put(batched(rl.default_params(robot), batch))
+        keys = jax.device_put(trial_keys(batch))
+        first, times = time_calls(lambda: c.fn(params, keys), min_s)
+    except Exception as e:  # noqa: BLE001 - anything XLA raises for memory
+        if not _is_oom(e):
+            raise
+        gc.collect()
+        row.update(status="oom", error=str(e).splitlines()[0][:200])
+        return row
+    wall = statistics.median(times)
+    steps = settings.n_ticks * settings.substeps
+    peak, source = _peak_memory_mb()
+    row.update(
+        lower_s=c.lower_s,
+        compile_s=c.compile_s,
+        cache_hits=c.cache_hits,
+        cache_misses=c.cache_misses,
+        first_call_s=first,
+        wall_s=wall,
+        reps=len(times),
+        physics_steps=steps,
+        steps_per_s=steps * batch / wall,
+        sim_s_per_s=batch * settings.n_ticks * settings.control_dt / wall,
+        leg_steps_per_s=steps * batch * n_legs / wall,
+        program_mb=c.program_mb,
+        peak_mb=peak,
+        mem_source=source,
+    )
+    return row
+
+
+# ------------------------------------------------------------------------------------------
+# Peer and agreement
+# ------------------------------------------------------------------------------------------
+
+
+def bench_peer(n_legs: int, settings: rl.Settings, threads: int, trials: int) -> dict:
+    """One peer row: ``trials`` trials on the C engine over ``threads`` threads."""
+    robot = load_robot(n_legs)
+    r = cpu_peer.run_peer(robot, settings, rl.default_params(robot), range(trials), threads)
+    peak, source = _peak_memory_mb()
+    return dict(
+        engine="c-peer",
+        legs=n_legs,
+        batch=trials,
+        threads=r.n_threads,
+        status="ok",
+        wall_s=r.wall_s,
+        physics_steps=r.physics_steps,
+        steps_per_s=r.steps_per_s,
+        sim_s_per_s=trials * settings.n_ticks * settings.control_dt / r.wall_s,
+        leg_steps_per_s=r.steps_per_s * n_legs,
+        peak_mb=peak,
+        mem_source=source,
+    )
+
+
+def agreement(n_legs: int, settings: rl.Settings, ticks: int = CHECK_TICKS) -> list[dict]:
+    """MJX (jit, batch 1) against the peer, noise off, same start: max |difference|.
+
+    Two runs: the default adaptive controller, and a fixed strong alpha (CHECK_ALPHA) whose
+    foot-load feedback steers the CPG from the first tick. For each compared record field:
+    the max deviation over the first ``ticks`` ticks and over the whole horizon, and
+    ``agree_ticks``, how many ticks all fields stay within AGREEMENT_ATOL.
+    """
+    robot = load_robot(n_legs)
+    c = compile_rollout(n_legs, settings, 1)
+    n_frames = max(1, min(ticks // settings.record_every, settings.n_records))
+    out = []
+    for mode, cp in (
+        ("adaptive", ctl.default_params()),
+        ("fixed", ctl.mode_params("fixed", alpha_fixed=CHECK_ALPHA)),
+    ):
+        params = rl.default_params(robot, noise_std=0.0, controller=cp)
+        mjx_rec = jax.device_get(c.fn(batched(params, 1), trial_keys(1)))
+        peer_rec = cpu_peer.run_peer(robot, settings, params, [0], 1).record
+        row: dict = dict(legs=n_legs, mode=mode, ticks=n_frames * settings.record_every)
+        within = np.ones(settings.n_records, bool)
+        for name in COMPARED:
+            a = np.asarray(getattr(mjx_rec, name), np.float64)[0]
+            b = np.asarray(getattr(peer_rec, name), np.float64)[0]
+            dev = np.abs(a - b).reshape(settings.n_records, -1).max(axis=1)  # per frame
+            row[f"{name}_dev"] = float(dev[:n_frames].max())
+            row[f"{name}_dev_all"] = float(dev.max())
+            within &= dev <= AGREEMENT_ATOL[name]
+        first_out = int(np.argmin(within)) if not within.all() else settings.n_records
+        row["agree_ticks"] = first_out * settings.record_every
+        row["horizon_ticks"] = settings.n_ticks
+        out.append(row)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# Sweep
+# ------------------------------------------------------------------------------------------
+
+
+def _ints(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def batch_plan(spec: list[str] | None, robots: list[int], max_batch: int, factor: int):
+    """{legs: batch sizes}: ``--batches 1,32`` for every robot, ``--batches 20=1,64`` for one.
+
+    Without a list for a robot: 1, factor, factor^2, ... up to ``max_batch``.
+    """
+    if factor < 2:
+        raise ValueError(f"--batch-factor must be >= 2, got {factor}")
+    auto = [factor**i for i in range(int(math.log(max_batch, factor) + 1e-9) + 1)]
+    common = [_ints(s) for s in spec or [] if "=" not in s]
+    plan = {n: common[-1] if common else auto for n in robots}
+    for s in spec or []:
+        if "=" in s:
+            legs, sizes = s.split("=", 1)
+            if int(legs) in plan:
+                plan[int(legs)] = _ints(sizes)
+    return {n: sorted(set(b)) for n, b in plan.items()}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--robots", default="4,6,8,20", help="leg counts, e.g. 4,6,8,20")
+    ap.add_argument(
+        "--batches",
+        action="append",
+        help="batch sizes for all robots (1,32,256) or one robot (20=1,64,512); repeatable. "
+        "Default: 1, x factor, ... up to --max-batch or the first out-of-memory error",
+    )
+    ap.add_argument("--max-batch", type=int, help="ceiling of the automatic batch sweep")
+    ap.add_argument("--batch-factor", type=int, default=2, help="growth of the automatic sweep")
+    ap.add_argument("--seconds", type=float, default=DEFAULT_SECONDS, help="simulated s per trial")
+    d = rl.Settings()
+    ap.add_argument("--substeps", type=int, default=d.substeps)
+    ap.add_argument("--solver-iterations", type=int, default=d.solver_iterations)
+    ap.add_argument("--ls-iterations", type=int, default=d.ls_iterations)
+    ap.add_argument("--record-every", type=int, default=d.record_every)
+    ap.add_argument("--min-time", type=float, default=MIN_TIMED_S, help="timed s per row")
+    ap.add_argument("--peer", action="store_true", help="also run the C-engine peer")
+    ap.add_argument("--peer-threads", default="1,all", help="thread counts, 'all' = host cores")
+    ap.add_argument(
+        "--peer-trials-per-thread", type=int, default=PEER_TRIALS_PER_THREAD, help="peer batch"
+    )
+    ap.add_argument("--no-check", action="store_true", help="skip the peer/MJX agreement check")
+    ap.add_argument("--budget-s", type=float, help="skip MJX rows that start after this wall s")
+    ap.add_argument("--cache", help="persistent compilation cache directory (off by default)")
+    ap.add_argument("--out", default="results/bench.json", help="JSON path (CSV beside it)")
+    return ap.parse_args(argv)
+
+
+def settings_of(args: argparse.Namespace) -> rl.Settings:
+    return rl.Settings(
+        seconds=args.seconds,
+        substeps=args.substeps,
+        record_every=args.record_every,
+        solver_iterations=args.solver_iterations,
+        ls_iterations=args.ls_iterations,
+    )
+
+
+def configure_cache(directory: str | None) -> None:
+    """Persistent compilation cache at ``directory``, or none (also overriding the env var)."""
+    if directory:
+        jax.config.update("jax_compilation_cache_dir", directory)
+        jax.config.update("jax_enable_compilation_cache", True)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    else:
+        jax.config.update("jax_enable_compilation_cache", False)
+
+
+def run_benchmark(args: argparse.Namespace) -> dict:
+    """Run the sweep described by ``args``; write JSON + CSV after every row; print the table."""
+    t_start = time.perf_counter()
+    settings = settings_of(args)
+    robots = _ints(args.robots)
+    env = environment()
+    gpu = env["platform"] != "cpu"
+    max_batch = args.max_batch or DEFAULT_MAX_BATCH["gpu" if gpu else "cpu"]
+    plan = batch_plan(args.batches, robots, max_batch, args.batch_factor)
+    cores = cpu_peer.host_cores()
+    threads = sorted({cores if t == "all" else int(t) for t in args.peer_threads.split(",")})
+    result = dict(
+        env=env,
+        settings=dataclasses.asdict(settings) | dict(n_ticks=settings.n_ticks),
+        args=vars(args),
+        mjx=[],
+        peer=[],
+        ratio=[],
+        agreement=[],
+    )
+    _print_header(env, settings, plan)
+    out = pathlib.Path(args.out)
+    for n_legs in robots:
+        for batch in plan[n_legs]:
+            if args.budget_s and time.perf_counter() - t_start > args.budget_s:
+                row = dict(engine="mjx", legs=n_legs, batch=batch, status="skipped (budget)")
+            else:
+                row = bench_mjx(n_legs, settings, batch, args.min_time)
+            result["mjx"].append(row)
+            _print_row(row)
+            _write(out, result)
+            if row["status"] == "oom":
+                break  # larger batches will not fit either
+        if args.peer:
+            for th in threads:
+                row = bench_peer(n_legs, settings, th, th * args.peer_trials_per_thread)
+                result["peer"].append(row)
+                _print_row(row)
+            result["ratio"].append(_ratio(n_legs, result))
+            if not args.no_check:
+                for row in agreement(n_legs, settings):
+                    result["agreement"].append(row)
+                    _print_agreement(row)
+            _write(out, result)
+    result["total_s"] = time.perf_counter() - t_start
+    _write(out, result)
+    print_table(result)
+    print(f"wrote {out} and {out.with_suffix('.csv')} ({result['total_s']:.0f} s in all)")
+    return result
+
+
+def _ratio(n_legs: int, result: dict) -> dict:
+    """MJX at this robot's largest batch that ran, over the peer (all threads and 1 thread)."""
+    ok = [r for r in result["mjx"] if r["legs"] == n_legs and r["status"] == "ok"]
+    peers = [r for r in result["peer"] if r["legs"] == n_legs]
+    row: dict = dict(legs=n_legs)
+    if ok and peers:
+        best = max(ok, key=lambda r: r["batch"])
+        most = max(peers, key=lambda r: r["threads"])
+        one = min(peers, key=lambda r: r["threads"])
+        row.update(
+            mjx_batch=best["batch"],
+            mjx_steps_per_s=best["steps_per_s"],
+            peer_threads=most["threads"],
+            peer_steps_per_s=most["steps_per_s"],
+            ratio=best["steps_per_s"] / most["steps_per_s"],
+            ratio_vs_1_thread=best["steps_per_s"] / one["steps_per_s"],
+        )
+    return row
+
+
+def _with_speedups(result: dict) -> None:
+    for r in result["mjx"]:
+        base = [
+            b
+            for b in result["mjx"]
+            if b["legs"] == r["legs"] and b["batch"] == 1 and b["status"] == "ok"
+        ]
+        if r["status"] == "ok" and base:
+            r["speedup_vs_b1"] = r["steps_per_s"] / base[0]["steps_per_s"]
+
+
+def _write(out: pathlib.Path, result: dict) -> None:
+    _with_speedups(result)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=_json_default))
+    rows = result["mjx"] + result["peer"]
+    fields: list[str] = []
+    for r in rows:
+        fields += [k for k in r if k not in fields]
+    with out.with_suffix(".csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    return str(x)
+
+
+# ------------------------------------------------------------------------------------------
+# Printing
+# ------------------------------------------------------------------------------------------
+
+
+def _print_header(env: dict, settings: rl.Settings, plan: dict) -> None:
+    print(
+        f"device: {env['device_kind']} ({env['platform']}, {env['n_devices']} device(s)) | "
+        f"jax {env['jax']} jaxlib {env['jaxlib']} | mujoco {env['mujoco']} mjx "
+        f"{env['mujoco_mjx']} | python {env['python']}"
+    )
+    print(
+        f"host: {env['cpu_model']}, {env['cpu_count']} CPUs ({env['host_cores']} usable), "
+        f"load {env['load_avg_1min']} | compilation cache: {env['compilation_cache'] or 'off'}"
+    )
+    print(
+        f"settings: {settings.seconds} s = {settings.n_ticks} ticks x {settings.substeps} "
+        f"substeps (dt {settings.timestep * 1e3:.3f} ms), solver {settings.solver_iterations}/"
+        f"{settings.ls_iterations} iterations, record every {settings.record_every} tick(s)"
+    )
+    print("batches:", "; ".join(f"{n} legs: {','.join(map(str, b))}" for n, b in plan.items()))
+    sys.stdout.flush()
+
+
+def _print_row(r: dict) -> None:
+    if r["status"] != "ok":
+        print(f"  {r['engine']:6s} {r['legs']:2d} legs batch {r['batch']:6d}: {r['status']}")
+    elif r["engine"] == "mjx":
+        print(
+            f"  mjx    {r['legs']:2d} legs batch {r['batch']:6d}: compile {r['lower_s']:.1f}+"
+            f"{r['compile_s']:.1f} s, {r['steps_per_s']:.3g} steps/s, "
+            f"{r['sim_s_per_s']:.3g} sim-s/s"
+        )
+    else:
+        print(
+            f"  c-peer {r['legs']:2d} legs {r['threads']:3d} threads x {r['batch']} trials: "
+            f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s"
+        )
+    sys.stdout.flush()
+
+
+def _print_agreement(r: dict) -> None:
+    devs = ", ".join(f"{n} {r[f'{n}_dev']:.1e}" for n in COMPARED)
+    print(
+        f"  agreement {r['legs']} legs {r['mode']}: max |mjx - peer| over {r['ticks']} ticks: "
+        f"{devs}; within tolerance for {r['agree_ticks']}/{r['horizon_ticks']} ticks"
+    )
+
+
+def _fmt(x, spec: str) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return format(x, spec)
+
+
+def print_table(result: dict) -> None:
+    """The summary table: MJX rows, peer rows, ratios, agreement."""
+    cols = (
+        ("legs", "legs", "d"),
+        ("batch", "batch", "d"),
+        ("compile s", "compile_s", ".1f"),
+        ("lower s", "lower_s", ".1f"),
+        ("cache hit", "cache_hits", "d"),
+        ("steps/s", "steps_per_s", ".3g"),
+        ("sim-s/s", "sim_s_per_s", ".3g"),
+        ("x batch 1", "speedup_vs_b1", ".2f"),
+        ("leg-steps/s", "leg_steps_per_s", ".3g"),
+        ("program MB", "program_mb", ".0f"),
+        ("peak MB", "peak_mb", ".0f"),
+        ("status", "status", "s"),
+    )
+    env = result["env"]
+    print()
+    print(f"== MJX closed loop on {env['device_kind']} ({env['platform']}) ==")
+    _table([(h, k, f) for h, k, f in cols], result["mjx"])
+    if result["peer"]:
+        print(f"\n== C-engine peer on the host ({env['host_cores']} cores) ==")
+        peer_cols = [
+            ("legs", "legs", "d"),
+            ("threads", "threads", "d"),
+            ("trials", "batch", "d"),
+            ("steps/s", "steps_per_s", ".3g"),
+            ("sim-s/s", "sim_s_per_s", ".3g"),
+            ("leg-steps/s", "leg_steps_per_s", ".3g"),
+        ]
+        _table(peer_cols, result["peer"])
+        print("\n== MJX at its largest batch / peer ==")
+        ratio_cols = [
+            ("legs", "legs", "d"),
+            ("mjx batch", "mjx_batch", "d"),
+            ("mjx steps/s", "mjx_steps_per_s", ".3g"),
+            ("peer threads", "peer_threads", "d"),
+            ("peer steps/s", "peer_steps_per_s", ".3g"),
+            ("mjx/peer", "ratio", ".2f"),
+            ("mjx/peer 1 thread", "ratio_vs_1_thread", ".2f"),
+        ]
+        _table(ratio_cols, result["ratio"])
+    if result["agreement"]:
+        tol = ", ".join(f"{k} {v:g}" for k, v in AGREEMENT_ATOL.items())
+        print(f"\n== max |MJX - peer| over the first ticks, noise off (tolerance: {tol}) ==")
+        agree_cols = [("legs", "legs", "d"), ("mode", "mode", "s"), ("ticks", "ticks", "d")]
+        agree_cols += [(f"{n}", f"{n}_dev", ".1e") for n in COMPARED]
+        agree_cols += [("agree ticks", "agree_ticks", "d"), ("of", "horizon_ticks", "d")]
+        _table(agree_cols, result["agreement"])
+
+
+def _table(cols, rows) -> None:
+    cells = [[h for h, _, _ in cols]] + [[_fmt(r.get(k), f) for _, k, f in cols] for r in rows]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(cols))]
+    for j, line in enumerate(cells):
+        print("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)))
+        if j == 0:
+            print("  ".join("-" * w for w in widths))
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    configure_cache(args.cache)
+    return run_benchmark(args)
+
+
+if __name__ == "__main__":
+    main()

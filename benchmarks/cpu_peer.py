@@ -1,0 +1,322 @@
+"""The CPU peer to beat: the same closed loop on the MuJoCo C engine, all host cores.
+
+The same MJCF (``mjx_legs.rollout.physics_model``: same timestep, solver and iterations) is
+stepped by ``mujoco.mj_step`` in float64, one ``MjData`` per trial, spread over a
+``ThreadPoolExecutor`` (``mj_step`` releases the GIL, so the threads run the physics in
+parallel). The per-leg controller of :mod:`mjx_legs.controller` is re-implemented here in plain
+numpy, vectorized over trials x legs, and runs on the host between physics chunks.
+
+One controller tick mirrors ``mjx_legs.rollout`` step by step:
+
+1. physics: ``substeps`` C-engine steps per trial (``mj_step(m, d, nstep=substeps)``) with the
+   joint targets of the previous tick held;
+2. sensing: touch ``sensordata`` / weight per leg (x ``load_unit``), clipped to [0, 1], plus
+   Gaussian noise of std ``noise_std``;
+3. control: every leg's controller ticks (same equations, same order); legs disabled by an
+   amputation keep their frozen state and a held posture.
+
+Why a thread pool and not ``mujoco.rollout``: ``mujoco.rollout`` restarts every call from a
+``mjSTATE_FULLPHYSICS`` state, which does not include the solver warm start
+(``qacc_warmstart``), and it does not return the final one. A closed loop calls it once per tick,
+so the Newton solver (3 iterations) would start cold every tick, unlike MJX and unlike
+``mj_step``: a different computation. Persistent ``MjData`` keep the warm start, as MJX does.
+
+Randomness: noise comes from ``numpy.random.default_rng(seed)`` per trial, not from JAX's
+stream, so noisy runs agree with MJX in distribution only; with ``noise_std = 0`` and no jitter
+they compute the same thing (see ``tests/test_benchmarks.py``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import os
+import time
+
+import mujoco
+import numpy as np
+
+from mjx_legs import controller as ctl
+from mjx_legs import rollout as rl
+from mjx_legs.robots import Robot
+
+
+def host_cores() -> int:
+    """Cores this process may run on (the affinity mask, which may be less than os.cpu_count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+# ------------------------------------------------------------------------------------------
+# The per-leg controller in numpy, vectorized: every array is (N, L) or (N, L, 2)
+# ------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class NpControllerParams:
+    """:class:`mjx_legs.controller.ControllerParams` as Python floats (shared by all trials)."""
+
+    a_slow: float
+    a_fast: float
+    b_slow: float
+    b_fast: float
+    gamma: float
+    learn: float
+    alpha_fixed: float
+    signed_error: float
+    mi: float
+    lift_sign: float
+
+    @classmethod
+    def of(cls, p: ctl.ControllerParams) -> NpControllerParams:
+        names = [f.name for f in dataclasses.fields(cls)]
+        return cls(**{n: float(np.asarray(getattr(p, n))) for n in names})
+
+
+@dataclasses.dataclass
+class NpLegState:
+    """Controller state of N trials x L legs (float64), fields as in ``ctl.LegState``.
+
+    a, o: (N, L, 2); psi, ctr_cmd, f_pred, d_fast, d_slow: (N, L).
+    """
+
+    a: np.ndarray
+    o: np.ndarray
+    psi: np.ndarray
+    ctr_cmd: np.ndarray
+    f_pred: np.ndarray
+    d_fast: np.ndarray
+    d_slow: np.ndarray
+
+
+def np_motor_commands(
+    o: np.ndarray, psi_prev: np.ndarray, lift_sign: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``ctl.motor_commands``: o (..., 2), psi_prev (...) -> psi (...), commands (..., 3)."""
+    psi = (1.0 - ctl.PSI_SMOOTHING) * o[..., 0] + ctl.PSI_SMOOTHING * psi_prev
+    tc = lift_sign * ctl.TC_GAIN * np.sin(ctl.TC_FREQ * psi)
+    o2 = lift_sign * o[..., 1]
+    y = np.where(o2 > 0.0, np.sin(o2), -1.0)
+    return psi, np.stack([tc, ctl.CTR_GAIN * y, ctl.FTI_GAIN * y], axis=-1)
+
+
+def np_command_to_angle(cmd: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """``ctl.command_to_angle``: commands (..., 3) in [-1, 1] -> targets (..., 3) [rad]."""
+    lo, hi = ranges[:, 0], ranges[:, 1]
+    return lo + (np.clip(cmd, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+
+
+def np_init_state(n_trials: int, n_legs: int) -> NpLegState:
+    """``ctl.init_leg_state`` for every leg of every trial: o = 0, alpha = 0, F' = 1."""
+    shape = (n_trials, n_legs)
+    o = np.zeros(shape + (2,))
+    psi, cmd = np_motor_commands(o, np.zeros(shape))
+    return NpLegState(
+        a=o.copy(),
+        o=o,
+        psi=psi,
+        ctr_cmd=cmd[..., 1],
+        f_pred=np.ones(shape),
+        d_fast=np.zeros(shape),
+        d_slow=np.zeros(shape),
+    )
+
+
+def np_leg_step(
+    s: NpLegState, load: np.ndarray, p: NpControllerParams
+) -> tuple[NpLegState, np.ndarray, dict[str, np.ndarray]]:
+    """``ctl.leg_step`` for all legs of all trials at once; load (N, L) is F(t).
+
+    Returns (state at t + 1, commands (N, L, 3), signals alpha, error, expected (N, L) each).
+    """
+    alpha = np.where(p.learn > 0.5, s.d_fast + s.d_slow, p.alpha_fixed)
+    e = np.where(p.signed_error > 0.5, load - s.f_pred, np.abs(s.f_pred - load))
+    # CPG: a(t+1) = W o(t) + bias + alpha S(t), S = (-F cos a1, -F sin a2)
+    w = ctl.W_CROSS_BASE + p.mi
+    o1, o2 = s.o[..., 0], s.o[..., 1]
+    a1 = ctl.W_SELF * o1 + w * o2 + ctl.CPG_BIAS + alpha * (-load * np.cos(s.a[..., 0]))
+    a2 = -w * o1 + ctl.W_SELF * o2 + ctl.CPG_BIAS + alpha * (-load * np.sin(s.a[..., 1]))
+    a = np.stack([a1, a2], axis=-1)
+    o = np.tanh(a)
+    psi, cmd = np_motor_commands(o, s.psi, p.lift_sign)
+    # Forward model, from the efference copy of the CTr command just issued.
+    g = np.where(cmd[..., 1] <= s.ctr_cmd, 1.0, 0.0)
+    f_pred = p.gamma * g + (1.0 - p.gamma) * s.f_pred
+    d_fast = p.a_fast * s.d_fast + p.b_fast * e
+    d_slow = p.a_slow * s.d_slow + p.b_slow * e
+    new = NpLegState(
+        a=a, o=o, psi=psi, ctr_cmd=cmd[..., 1], f_pred=f_pred, d_fast=d_fast, d_slow=d_slow
+    )
+    return new, cmd, dict(alpha=alpha, error=e, expected=g)
+
+
+# ------------------------------------------------------------------------------------------
+# The closed loop on the C engine
+# ------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PeerResult:
+    """A peer run: its record (numpy leaves, shapes of a vmapped ``rl.Record``) and timing."""
+
+    record: rl.Record
+    wall_s: float  # wall time of the tick loop (setup excluded) [s]
+    physics_steps: int  # C-engine steps per trial
+    n_trials: int
+    n_threads: int
+
+    @property
+    def steps_per_s(self) -> float:
+        """Robot-steps per wall second: physics steps x trials / wall s."""
+        return self.physics_steps * self.n_trials / self.wall_s
+
+
+def _scalar(x) -> float:
+    v = np.asarray(x, np.float64)
+    if v.ndim:
+        raise ValueError("the peer shares one TrialParams between all its trials (scalar leaves)")
+    return float(v)
+
+
+def run_peer(
+    robot: Robot,
+    settings: rl.Settings,
+    params: rl.TrialParams,
+    seeds: np.ndarray | list[int],
+    n_threads: int = 1,
+) -> PeerResult:
+    """Run ``len(seeds)`` trials of the closed loop on the C engine with ``n_threads`` threads.
+
+    Args:
+      robot, settings: as for ``mjx_legs.rollout.make_rollout``.
+      params: one trial's parameters, shared by every trial (``disabled`` (L,), scalars else).
+      seeds: (N,) one integer per trial: its noise and jitter stream.
+      n_threads: worker threads; 1 runs everything on the calling thread.
+    """
+    seeds = [int(s) for s in seeds]
+    n, n_legs = len(seeds), robot.n_legs
+    p = NpControllerParams.of(params.controller)
+    noise_std, load_unit = _scalar(params.noise_std), _scalar(params.load_unit)
+    amputation_time, lift = _scalar(params.amputation_time), _scalar(params.amputation_mode) < 0.5
+    disabled = np.broadcast_to(np.asarray(params.disabled) > 0.5, (n_legs,))
+
+    m = rl.physics_model(robot, settings)
+    m.geom_friction[:, 0] *= _scalar(params.friction)
+    act = robot.leg_actuators  # (L, 3)
+    act_flat = act.ravel()
+    touch_adr = robot.touch_adr
+    root = robot.root_body
+    weight = robot.weight_per_leg
+    ranges = robot.joint_ranges
+    lift_target = np_command_to_angle(np.asarray(rl.LIFT_COMMAND), ranges)  # (3,)
+
+    # --- initial state: neutral stance (+ jitter), controllers in phase with alpha = 0 ----
+    rngs = [np.random.default_rng(s) for s in seeds]
+    datas = []
+    for rng in rngs:
+        d = mujoco.MjData(m)
+        qpos = robot.stand_qpos.copy()
+        qpos[robot.leg_qpos_adr] += _scalar(params.joint_jitter) * rng.standard_normal(
+            robot.leg_qpos_adr.shape
+        )
+        yaw = _scalar(params.yaw_jitter) * rng.standard_normal()
+        qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        datas.append(d)
+    legs = np_init_state(n, n_legs)
+    targets = np_command_to_angle(np_motor_commands(legs.o, legs.psi, p.lift_sign)[1], ranges)
+
+    # --- record buffers -------------------------------------------------------------------
+    T = settings.n_records
+    rec = dict(
+        pos=np.zeros((n, T, 3)),
+        yaw=np.zeros((n, T)),
+        up_z=np.zeros((n, T)),
+        o=np.zeros((n, T, n_legs, 2)),
+        alpha=np.zeros((n, T, n_legs)),
+        load=np.zeros((n, T, n_legs)),
+        f_pred=np.zeros((n, T, n_legs)),
+        error=np.zeros((n, T, n_legs)),
+        expected=np.zeros((n, T, n_legs)),
+        contact=np.zeros((n, T, n_legs), bool),
+        active=np.zeros((n, T, n_legs), bool),
+        qpos=np.zeros((n, T, m.nq if settings.record_qpos else 0)),
+    )
+    force = np.zeros((n, n_legs))
+    pos = np.zeros((n, 3))
+    xmat = np.zeros((n, 9))
+    qpos_now = np.zeros((n, m.nq))
+
+    def physics(lo: int, hi: int) -> None:
+        for i in range(lo, hi):
+            d = datas[i]
+            d.ctrl[act_flat] = targets[i].ravel()
+            mujoco.mj_step(m, d, nstep=settings.substeps)
+            force[i] = d.sensordata[touch_adr]
+            pos[i] = d.xpos[root]
+            xmat[i] = d.xmat[root]
+            if settings.record_qpos:
+                qpos_now[i] = d.qpos
+
+    bounds = np.linspace(0, n, min(n_threads, n) + 1).round().astype(int)
+    chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
+    pool = concurrent.futures.ThreadPoolExecutor(len(chunks)) if len(chunks) > 1 else None
+    dt = settings.control_dt
+    t0 = time.perf_counter()
+    try:
+        for k in range(settings.n_ticks):
+            # 1. physics with last tick's targets
+            if pool is None:
+                physics(0, n)
+            else:
+                for f in [pool.submit(physics, lo, hi) for lo, hi in chunks]:
+                    f.result()
+            t = (k + 1) * dt
+            # 2. sensing
+            clean = np.clip(force / (weight * load_unit), 0.0, 1.0)
+            noise = np.stack([r.standard_normal(n_legs) for r in rngs]) if noise_std else 0.0
+            load = clean + noise_std * noise
+            # 3. control, one independent controller per leg
+            new_legs, cmd, sig = np_leg_step(legs, load, p)
+            active = ~(disabled & (t >= amputation_time))  # (L,)
+            legs = NpLegState(
+                **{
+                    f.name: np.where(
+                        active.reshape(active.shape + (1,) * (getattr(new_legs, f.name).ndim - 2)),
+                        getattr(new_legs, f.name),
+                        getattr(legs, f.name),
+                    )
+                    for f in dataclasses.fields(NpLegState)
+                }
+            )
+            held = np.where(lift, lift_target, targets)
+            targets = np.where(active[:, None], np_command_to_angle(cmd, ranges), held)
+            if (k + 1) % settings.record_every == 0:
+                j = k // settings.record_every
+                rec["pos"][:, j] = pos
+                rec["yaw"][:, j] = np.arctan2(xmat[:, 3], xmat[:, 0])
+                rec["up_z"][:, j] = xmat[:, 8]
+                rec["o"][:, j] = legs.o
+                rec["alpha"][:, j] = sig["alpha"]
+                rec["load"][:, j] = load
+                rec["f_pred"][:, j] = legs.f_pred
+                rec["error"][:, j] = sig["error"]
+                rec["expected"][:, j] = sig["expected"]
+                rec["contact"][:, j] = force > rl.CONTACT_THRESHOLD * weight
+                rec["active"][:, j] = active
+                if settings.record_qpos:
+                    rec["qpos"][:, j] = qpos_now
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    wall = time.perf_counter() - t0
+    return PeerResult(
+        record=rl.Record(**rec),
+        wall_s=wall,
+        physics_steps=settings.n_ticks * settings.substeps,
+        n_trials=n,
+        n_threads=len(chunks),
+    )

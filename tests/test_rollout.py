@@ -1,0 +1,178 @@
+"""The closed loop on the 6-legged robot: invariants, amputation, and the science of SPEC §5.
+
+One compiled program (a batch of four 30 s trials) serves most tests; a second one (a single
+trial) checks that vmap over trials equals a loop of single trials.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_legs import controller as ctl
+from mjx_legs import metrics, robots
+from mjx_legs import rollout as ro
+
+N_LEGS = 6
+SETTINGS = ro.Settings(seconds=30.0, record_qpos=True)
+T_AMP = 15.0
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return robots.load_robot(N_LEGS)
+
+
+def _params(robot):
+    lift = np.zeros(N_LEGS)
+    lift[list(robots.parse_legs("L1,R2", N_LEGS))] = 1
+    fix = np.zeros(N_LEGS)
+    fix[list(robots.parse_legs("L3", N_LEGS))] = 1
+    return {
+        "adaptive": ro.default_params(robot),
+        "none": ro.default_params(robot, controller=ctl.mode_params("none")),
+        "lift": ro.default_params(robot, disabled=lift, amputation_time=T_AMP),
+        "fix": ro.default_params(
+            robot, disabled=fix, amputation_time=T_AMP, amputation_mode=ro.AmputationMode.FIX
+        ),
+    }
+
+
+@pytest.fixture(scope="module")
+def batch(robot):
+    """Four trials through one jit(vmap(rollout)): records and metrics, as numpy."""
+    rollout = ro.make_rollout(robot, SETTINGS)
+    times = SETTINGS.record_times()
+
+    def trial(p, key):
+        rec = rollout(p, key)
+        return rec, metrics.rollout_metrics(rec, times, p.disabled, p.amputation_time)
+
+    named = _params(robot)
+    params = jax.tree.map(lambda *x: jnp.stack(x), *named.values())
+    keys = jax.random.split(jax.random.key(0), len(named))
+    rec, met = jax.jit(jax.vmap(trial))(params, keys)
+    out = {}
+    for i, name in enumerate(named):
+        out[name] = (
+            jax.tree.map(lambda x, i=i: np.asarray(x[i]), rec),
+            {k: np.asarray(v[i]) for k, v in met.items()},
+        )
+    out["_keys"], out["_params"], out["_rollout"] = keys, named, rollout
+    return out
+
+
+def _theta(rec):
+    return -np.arctan2(rec.o[..., 1], rec.o[..., 0])
+
+
+def test_no_nan_over_30_s(batch):
+    for name in ("adaptive", "none", "lift", "fix"):
+        rec, met = batch[name]
+        for field in dataclasses.fields(rec):
+            assert np.all(np.isfinite(getattr(rec, field.name))), f"{name}: NaN in {field.name}"
+        assert not met["diverged"] and not met["fell"], name
+
+
+def test_vmap_equals_loop_of_single_trials(batch):
+    single = jax.jit(batch["_rollout"])
+    for i, name in enumerate(("adaptive", "none")):
+        rec = single(batch["_params"][name], batch["_keys"][i])
+        ref = batch[name][0]
+        # Same program body, same inputs: a batch axis must not change the physics. Over the
+        # first 2 s (54 ticks) trajectories agree to float32 round-off; chaotic contact
+        # dynamics may amplify last-bit differences later, so the check stops there.
+        k = 54
+        np.testing.assert_allclose(rec.pos[:k], ref.pos[:k], atol=1e-4, err_msg=f"{name} pos")
+        np.testing.assert_allclose(rec.o[:k], ref.o[:k], atol=1e-4, err_msg=f"{name} o")
+        np.testing.assert_allclose(rec.alpha[:k], ref.alpha[:k], atol=1e-6, err_msg=name)
+
+
+def test_adaptive_legs_leave_phase_and_lock(batch):
+    rec, met = batch["adaptive"]
+    theta = _theta(rec)
+    # From the identical in-phase start, relative phases leave zero...
+    rel_end = np.angle(np.exp(1j * (theta[-81:, :1] - theta[-81:])))
+    assert np.max(np.abs(np.mean(rel_end, axis=0))) > np.radians(30)
+    # ...and lock into a (non-trivial) pattern that holds for 3 s.
+    assert np.isfinite(met["gait_time"]) and met["gait_time"] < 25.0
+    assert np.min(met["rel_strength_pre"]) > 0.9
+
+
+def test_adaptive_robot_walks_forward(batch):
+    rec, met = batch["adaptive"]
+    assert met["speed_end"] > 0.05, "forward speed over the last 3 s [m/s]"
+    assert rec.pos[-1, 0] - rec.pos[0, 0] > 1.0, "net forward displacement over 30 s [m]"
+
+
+def test_alpha_is_finite_bounded_and_settles(batch):
+    rec, _ = batch["adaptive"]
+    p = ctl.default_params()
+    # e <= 1 + noise, so alpha can never exceed the steady state of a unit error by much.
+    bound = ctl.steady_state_alpha(1.5, p)
+    assert np.all(rec.alpha >= 0) and np.all(rec.alpha < bound)
+    per_second = rec.alpha.reshape(30, 27, N_LEGS).mean(1)  # (s, L)
+    late_drift = np.abs(per_second[-5:].mean(0) - per_second[-10:-5].mean(0))
+    assert np.all(late_drift < 0.25 * per_second[-5:].mean(0)), "alpha still drifting"
+
+
+def test_without_feedback_legs_stay_in_phase(batch):
+    rec, met = batch["none"]
+    np.testing.assert_array_equal(rec.alpha, 0.0)
+    # Identical controllers with no input stay identical, bit for bit.
+    np.testing.assert_array_equal(rec.o, np.broadcast_to(rec.o[:, :1], rec.o.shape))
+    assert not np.isfinite(met["gait_time"])
+    assert metrics.GAIT_CLASSES[int(met["gait_class_end"])] == "in_phase"
+
+
+def test_forward_model_expects_contact_when_foot_is_down(batch):
+    rec, _ = batch["adaptive"]
+    late = slice(10 * 27, None)
+    g, c = rec.expected[late], rec.contact[late]
+    assert g[c].mean() > 0.7, "G is high while the foot is measured on the ground"
+    # By SPEC's definition G is also 1 while a lifted leg is being lowered (the second half of
+    # swing), so it is high most of the cycle: it must not be *less* likely with contact.
+    assert g[c].mean() >= g[~c].mean()
+
+
+def test_swing_moves_foot_forward_stance_backward(batch, robot):
+    rec, _ = batch["adaptive"]
+    late = slice(10 * 27, None)
+    tc = rec.qpos[late][:, robot.leg_qpos_adr[:, 0]]  # (T, L) [rad], positive = foot forward
+    dtc = np.diff(tc, axis=0)
+    c = rec.contact[late][1:]  # measured: the foot is on the ground
+    assert dtc[~c].mean() > 0, "TC moves the foot forward while it is in the air (swing)"
+    assert dtc[c].mean() < 0, "TC moves the foot backward while it is on the ground (stance)"
+
+
+@pytest.mark.parametrize("name, legs", [("lift", "L1,R2"), ("fix", "L3")])
+def test_disabled_legs_freeze(batch, robot, name, legs):
+    rec, met = batch[name]
+    idx = list(robots.parse_legs(legs, N_LEGS))
+    after = SETTINGS.record_times() >= T_AMP
+    first = np.argmax(after)
+    assert not rec.active[after][:, idx].any() and rec.active[~after].all()
+    # Frozen learner: alpha constant from the amputation on.
+    a = rec.alpha[after][:, idx]
+    np.testing.assert_array_equal(a, np.broadcast_to(rec.alpha[first][idx], a.shape))
+    # Frozen controller state: the CPG output does not move.
+    o = rec.o[after][:, idx]
+    np.testing.assert_array_equal(o, np.broadcast_to(rec.o[first][idx], o.shape))
+    q = rec.qpos[:, robot.leg_qpos_adr[idx]]  # (T, k, 3)
+    settle = first + 27  # one second for the servos to reach the posture
+    if name == "lift":
+        want = ctl.command_to_angle(jnp.asarray(ro.LIFT_COMMAND), robot.joint_ranges)
+        np.testing.assert_allclose(q[settle:], np.broadcast_to(want, q[settle:].shape), atol=0.1)
+        # A lifted foot stays clear of the ground (it may brush it when the body rolls
+        # toward the missing legs).
+        touching = rec.contact[settle:, idx].mean()
+        assert touching < 0.05, f"lifted feet touch the ground {touching:.1%} of the time"
+    else:
+        # Fixed in place: the joints hold still (within servo compliance under load).
+        assert np.ptp(q[settle:], axis=0).max() < 0.1
+    # The remaining legs still run and their learners keep adapting.
+    rest = [i for i in range(N_LEGS) if i not in idx]
+    assert np.ptp(rec.alpha[after][:, rest], axis=0).min() > 0
+    assert np.isfinite(met["speed_end"])
