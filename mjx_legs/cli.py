@@ -54,17 +54,13 @@ def _legs(text):
         ) from None
 
 
-def _add_walk(sub):
-    p = sub.add_parser(
-        "walk",
-        help="run one or a few closed-loop trials on one robot; print a summary, write a figure",
-    )
+def add_trial_arguments(p: argparse.ArgumentParser, *, seconds=30.0, at=15.0) -> None:
+    """The options that describe one trial (read back by :func:`trial_params`)."""
     p.add_argument("--legs", type=_legs, default=6, help="even leg count >= 4 (study: 4, 6, 8, 20)")
-    p.add_argument("--seconds", type=_nonneg("--seconds"), default=30.0, help="simulated time [s]")
-    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
+    p.add_argument("--seconds", type=_nonneg("--seconds"), default=seconds, help="simulated [s]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--amputate", default="", help="legs to disable, e.g. L1,R2")
-    p.add_argument("--at", type=_nonneg("--at"), default=15.0, help="amputation time [s]")
+    p.add_argument("--at", type=_nonneg("--at"), default=at, help="amputation time [s]")
     p.add_argument("--hold", choices=("lift", "fix"), default="lift", help="disabled-leg posture")
     p.add_argument(
         "--learner", choices=[m.name.lower() for m in ctl.LearnerMode], default="adaptive"
@@ -80,11 +76,20 @@ def _add_walk(sub):
     ):
         p.add_argument(flag, type=_nonneg(flag), default=None, dest=field, help=f"override {field}")
     p.add_argument("--noise", type=_nonneg("--noise"), default=0.1, help="foot-load noise std")
+
+
+def _add_walk(sub):
+    p = sub.add_parser(
+        "walk",
+        help="run one or a few closed-loop trials on one robot; print a summary, write a figure",
+    )
+    add_trial_arguments(p)
+    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/walk"))
     p.set_defaults(func=walk)
 
 
-def _walk_params(args, robot):
+def trial_params(args, robot):
     """Host-side validation and construction of one trial's parameters (no JAX tracing)."""
     from mjx_legs import rollout as ro
 
@@ -108,7 +113,7 @@ def _walk_params(args, robot):
 
 def walk(args) -> int:
     robot = robots.load_robot(args.legs)
-    params = _walk_params(args, robot)  # every check happens before jax compiles anything
+    params = trial_params(args, robot)  # every check happens before jax compiles anything
 
     import jax
     import jax.numpy as jnp

@@ -14,6 +14,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def leg_color(leg: int, n_legs: int):
+    """A distinct, stable colour per leg (tab10 up to 10 legs, tab20 beyond)."""
+    return plt.get_cmap("tab10" if n_legs <= 10 else "tab20")(leg % 20)
+
+
 def _mark_amputation(ax, amputation_time):
     if amputation_time is not None and np.isfinite(amputation_time):
         ax.axvline(amputation_time, color="k", ls="--", lw=1)
@@ -22,7 +27,7 @@ def _mark_amputation(ax, amputation_time):
 def plot_alpha(ax, t, alpha, names, amputation_time=None):
     """alpha (T, L) against t (T,) [s], one line per leg."""
     for leg, name in enumerate(names):
-        ax.plot(t, alpha[:, leg], lw=1, color=f"C{leg % 10}", label=name)
+        ax.plot(t, alpha[:, leg], lw=1, color=leg_color(leg, len(names)), label=name)
     _mark_amputation(ax, amputation_time)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("feedback strength alpha")
@@ -60,7 +65,7 @@ def plot_relative_phase(ax, t, theta, names, reference=0, amputation_time=None):
     rel = np.degrees(np.angle(np.exp(1j * (theta[:, [reference]] - theta))))
     for leg, name in enumerate(names):
         if leg != reference:
-            ax.plot(t, rel[:, leg], ".", ms=1.5, color=f"C{leg % 10}", label=name)
+            ax.plot(t, rel[:, leg], ".", ms=1.5, color=leg_color(leg, len(names)), label=name)
     _mark_amputation(ax, amputation_time)
     ax.set_ylim(-180, 180)
     ax.set_yticks([-180, -90, 0, 90, 180])

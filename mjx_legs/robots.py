@@ -189,11 +189,11 @@ def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int) -> str:
     if parent is None:
         head = f'{i}<body name="seg{seg}" pos="0 0 0">\n{i}  <freejoint name="root"/>\n'
     else:
-        dx = (parent - seg) * pitch  # >0: this segment is behind its parent
+        dx = (parent - seg) * pitch  # > 0: this segment is in front of (+x of) its parent
         # The joint sits in the gap, on the face toward the parent.
-        jx = math.copysign(pitch / 2, dx)
+        jx = math.copysign(pitch / 2, -dx)
         head = (
-            f'{i}<body name="seg{seg}" pos="{_f(-dx, 0, 0)}">\n'
+            f'{i}<body name="seg{seg}" pos="{_f(dx, 0, 0)}">\n'
             f'{i}  <joint name="seg{seg}_pitch" class="body" pos="{_f(jx, 0, 0)}" axis="0 1 0"/>\n'
             f'{i}  <joint name="seg{seg}_yaw" class="body" pos="{_f(jx, 0, 0)}" axis="0 0 1"/>\n'
         )

@@ -269,10 +269,14 @@ def make_rollout(robot: Robot, settings: Settings) -> Callable[[TrialParams, jax
             return (data, legs, targets), frame
 
         def block(carry, b):
-            # Record one frame per block of `record_every` ticks (the block's last tick).
-            ks = b * settings.record_every + jnp.arange(settings.record_every)
-            carry, frames = jax.lax.scan(tick, carry, ks)
-            return carry, jax.tree.map(lambda x: x[-1], frames)
+            # One frame per block of `record_every` ticks: the block's last tick. Earlier ticks'
+            # frames are dropped inside the loop, so memory does not grow with record_every.
+            first = b * settings.record_every
+            if settings.record_every > 1:
+                carry = jax.lax.fori_loop(
+                    first, first + settings.record_every - 1, lambda k, c: tick(c, k)[0], carry
+                )
+            return tick(carry, first + settings.record_every - 1)
 
         _, record = jax.lax.scan(block, (data, legs, targets), jnp.arange(settings.n_records))
         return record

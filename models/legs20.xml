@@ -86,9 +86,9 @@
           </body>
         </body>
       </body>
-      <body name="seg1" pos="-0.35 0 0">
-        <joint name="seg1_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
-        <joint name="seg1_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
+      <body name="seg1" pos="0.35 0 0">
+        <joint name="seg1_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
+        <joint name="seg1_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
         <geom name="seg1" class="segment"/>
         <body name="L3_coxa" pos="0.0775 0.11 0">
           <joint name="L3_TC" class="leg" axis="0 0 -1"/>
@@ -146,9 +146,9 @@
             </body>
           </body>
         </body>
-        <body name="seg0" pos="-0.35 0 0">
-          <joint name="seg0_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
-          <joint name="seg0_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
+        <body name="seg0" pos="0.35 0 0">
+          <joint name="seg0_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
+          <joint name="seg0_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
           <geom name="seg0" class="segment"/>
           <body name="L1_coxa" pos="0.0775 0.11 0">
             <joint name="L1_TC" class="leg" axis="0 0 -1"/>
@@ -208,9 +208,9 @@
           </body>
         </body>
       </body>
-      <body name="seg3" pos="0.35 0 0">
-        <joint name="seg3_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
-        <joint name="seg3_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
+      <body name="seg3" pos="-0.35 0 0">
+        <joint name="seg3_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
+        <joint name="seg3_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
         <geom name="seg3" class="segment"/>
         <body name="L7_coxa" pos="0.0775 0.11 0">
           <joint name="L7_TC" class="leg" axis="0 0 -1"/>
@@ -268,9 +268,9 @@
             </body>
           </body>
         </body>
-        <body name="seg4" pos="0.35 0 0">
-          <joint name="seg4_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
-          <joint name="seg4_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
+        <body name="seg4" pos="-0.35 0 0">
+          <joint name="seg4_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
+          <joint name="seg4_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
           <geom name="seg4" class="segment"/>
           <body name="L9_coxa" pos="0.0775 0.11 0">
             <joint name="L9_TC" class="leg" axis="0 0 -1"/>

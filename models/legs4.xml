@@ -58,9 +58,9 @@
           </body>
         </body>
       </body>
-      <body name="seg0" pos="-0.35 0 0">
-        <joint name="seg0_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
-        <joint name="seg0_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
+      <body name="seg0" pos="0.35 0 0">
+        <joint name="seg0_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
+        <joint name="seg0_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
         <geom name="seg0" class="segment"/>
         <body name="L1_coxa" pos="0 0.11 0">
           <joint name="L1_TC" class="leg" axis="0 0 -1"/>

@@ -58,9 +58,9 @@
           </body>
         </body>
       </body>
-      <body name="seg1" pos="-0.35 0 0">
-        <joint name="seg1_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
-        <joint name="seg1_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
+      <body name="seg1" pos="0.35 0 0">
+        <joint name="seg1_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
+        <joint name="seg1_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
         <geom name="seg1" class="segment"/>
         <body name="L2_coxa" pos="0 0.11 0">
           <joint name="L2_TC" class="leg" axis="0 0 -1"/>
@@ -90,9 +90,9 @@
             </body>
           </body>
         </body>
-        <body name="seg0" pos="-0.35 0 0">
-          <joint name="seg0_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
-          <joint name="seg0_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
+        <body name="seg0" pos="0.35 0 0">
+          <joint name="seg0_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
+          <joint name="seg0_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
           <geom name="seg0" class="segment"/>
           <body name="L1_coxa" pos="0 0.11 0">
             <joint name="L1_TC" class="leg" axis="0 0 -1"/>
@@ -124,9 +124,9 @@
           </body>
         </body>
       </body>
-      <body name="seg3" pos="0.35 0 0">
-        <joint name="seg3_pitch" class="body" pos="-0.175 0 0" axis="0 1 0"/>
-        <joint name="seg3_yaw" class="body" pos="-0.175 0 0" axis="0 0 1"/>
+      <body name="seg3" pos="-0.35 0 0">
+        <joint name="seg3_pitch" class="body" pos="0.175 0 0" axis="0 1 0"/>
+        <joint name="seg3_yaw" class="body" pos="0.175 0 0" axis="0 0 1"/>
         <geom name="seg3" class="segment"/>
         <body name="L4_coxa" pos="0 0.11 0">
           <joint name="L4_TC" class="leg" axis="0 0 -1"/>

@@ -36,6 +36,19 @@ def test_layouts_of_the_study(n, segments, pairs, nu):
     assert m.nsensor == n  # one touch sensor per foot
 
 
+@pytest.mark.parametrize("n", STUDY_ROBOTS)
+def test_leg_one_is_the_front_leg(n):
+    r = robots.load_robot(n)
+    m, d = r.mj_model, mujoco.MjData(r.mj_model)
+    d.qpos[:] = r.stand_qpos
+    mujoco.mj_kinematics(m, d)
+    for side in "LR":
+        x = [d.xpos[m.body(f"{side}{i}_coxa").id][0] for i in range(1, n // 2 + 1)]
+        assert np.all(np.diff(x) < 0), f"{side} legs must be numbered front (+x) to back"
+    y = d.xpos[m.body("L1_coxa").id][1], d.xpos[m.body("R1_coxa").id][1]
+    assert y[0] > 0 > y[1], "L legs on the +y side"
+
+
 def test_twenty_legged_tree_is_shallow():
     # Rooted at the middle segment: depth 3 segments + 3 leg links, not 5 + 3.
     m = robots.load_robot(20).mj_model

@@ -176,3 +176,16 @@ def test_disabled_legs_freeze(batch, robot, name, legs):
     rest = [i for i in range(N_LEGS) if i not in idx]
     assert np.ptp(rec.alpha[after][:, rest], axis=0).min() > 0
     assert np.isfinite(met["speed_end"])
+
+
+@pytest.mark.slow
+def test_record_stride_subsamples_the_same_trajectory():
+    robot = robots.load_robot(4)
+    params, key = ro.default_params(robot), jax.random.key(3)
+    every = jax.jit(ro.make_rollout(robot, ro.Settings(seconds=1.0)))(params, key)
+    third = jax.jit(ro.make_rollout(robot, ro.Settings(seconds=1.0, record_every=3)))(params, key)
+    assert third.pos.shape == (9, 3)
+    # Different loop structure, same arithmetic: equal up to float32 round-off over 1 s.
+    np.testing.assert_allclose(third.pos, every.pos[2::3], atol=1e-4)
+    np.testing.assert_allclose(third.alpha, every.alpha[2::3], atol=1e-5)
+    np.testing.assert_array_equal(third.active, every.active[2::3])
