@@ -1,6 +1,6 @@
 """Benchmark of the closed loop as users run it, on CPU or GPU, against the C-engine peer.
 
-One command::
+One command (see BENCHMARKS.md for the CPU and GPU runs)::
 
     python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --peer --out b.json
 
@@ -17,14 +17,18 @@ and reports:
 - ``sim_s_per_s``: simulated seconds per wall second, trials x seconds / wall s;
 - ``speedup_vs_b1``: steps_per_s relative to batch 1 of the same robot;
   ``leg_steps_per_s``: steps_per_s x legs (compares robots of different size);
-- ``program_mb``: XLA's peak memory estimate of the compiled program (per row);
-  ``peak_mb``: the device's ``peak_bytes_in_use`` (GPU), else the process's max RSS (CPU);
-  both are process-lifetime peaks, so a row can show an earlier, larger row's peak.
+- ``program_mb``: XLA's peak memory estimate of this row's compiled program;
+  ``peak_mb``: the device's ``peak_bytes_in_use`` (GPU), else the process's max RSS (CPU),
+  a process-lifetime peak: a row can show an earlier, larger row's peak;
+- ``cores_used``: process CPU s / wall s over the timed calls (on CPU, how many cores the
+  run really got; on GPU, the host thread); ``load_1min``: the host's 1-minute load average
+  after the row. CPU timings are only as good as the host is idle.
 
 With ``--peer`` the same controller and MJCF run on the MuJoCo C engine over a thread pool
 (:mod:`benchmarks.cpu_peer`) at several thread counts, and the ratio MJX / peer is reported at
 each robot's largest batch; the agreement of the two (noise off, same start) is checked over
-the first ``CHECK_TICKS`` ticks. The table is printed last; ``--out`` gets JSON and CSV.
+the first ``CHECK_TICKS`` ticks. The tables are printed last; ``--out`` gets JSON, and CSV and
+Markdown tables beside it.
 """
 
 from __future__ import annotations
@@ -63,9 +67,9 @@ from mjx_legs.robots import load_robot
 # one call long enough to time (2 s = 54 ticks = 432 physics steps at the default substeps).
 DEFAULT_SECONDS = 2.0
 # Without --batches, batch sizes grow by --batch-factor from 1 up to --max-batch or the first
-# out-of-memory error. Default ceilings: a GPU holds 16 K trials of the 20-legged robot with a
-# short horizon; on CPU throughput levels off by batch 32-128 (MJX_NOTES.md) and larger
-# batches only take longer.
+# out-of-memory error. Default ceilings: on GPU, MJX_NOTES.md measured 6-leg throughput still
+# rising at batch 8192, so the sweep goes one doubling further; on CPU throughput levels off by
+# batch 32-128 (MJX_NOTES.md) and larger batches only take longer.
 DEFAULT_MAX_BATCH = {"gpu": 16384, "cpu": 64}
 # Timed repeats of a compiled call: at least one, more until MIN_TIMED_S of wall time is
 # accumulated (median reported), at most MAX_TIMED_REPS.
@@ -74,6 +78,9 @@ MAX_TIMED_REPS = 10
 # Peer trials per worker thread: enough that every thread stays busy through a tick and the
 # host-side numpy controller (one vectorized call per tick) is amortized over many trials.
 PEER_TRIALS_PER_THREAD = 8
+# Peer runs are repeated like MJX calls (until --min-time), but one takes only tens of ms at
+# the default horizon, so the cap is higher.
+PEER_MAX_REPS = 100
 # Agreement check: compare MJX and the peer over the first CHECK_TICKS controller ticks
 # (10 ticks = 0.37 s = 80 physics steps). Later, float32 round-off (MJX) against float64 (C)
 # is amplified at contact events and the trajectories part, as any two chaotic runs would.
@@ -82,11 +89,13 @@ CHECK_TICKS = 10
 # the first ticks, so only a strong fixed alpha makes the foot loads steer the CPG from tick 1.
 CHECK_ALPHA = 1.0
 # Max |MJX - peer| allowed over CHECK_TICKS (tests/test_benchmarks.py). Measured on the
-# 4-legged robot (2-core CPU, jax 0.11.2): pos 9e-8 m, o 3e-7, load 1e-5, alpha 6e-8; with
+# 4-legged robot (2-core CPU, jax 0.11.2; the largest over the models of commits 06776bf and
+# 3d3ca5c): pos 9e-8 m, o 3e-7, load 1.1e-5, alpha 6e-8; with
 # MJX in float64 the two agree to 1e-15, so what is left is float32 round-off. The bounds
-# are ~100x the measured values and still far below what a real mismatch gives: the CPG
-# output moves ~0.04 per tick (an off-by-one tick gives ~4e-2), a body at walking speed moves
-# ~4 mm per tick, and alpha moves by ~5e-3 e per tick.
+# are ~100x the measured values and still far below what a real mismatch gives: over the
+# first 10 ticks the CPG output moves 0.02-0.36 per tick and the root 8-13 mm per tick
+# (measured, 4 legs), so an off-by-one tick or a wrong sign is 100-1000x over the bound; alpha
+# moves by about Bf e = 5e-3 e per tick.
 AGREEMENT_ATOL = {"pos": 1e-5, "o": 1e-4, "load": 1e-3, "alpha": 1e-5}
 COMPARED = tuple(AGREEMENT_ATOL)
 # XLA's out-of-memory errors carry one of these (GPU: RESOURCE_EXHAUSTED; CPU: allocation).
@@ -127,6 +136,7 @@ def environment() -> dict:
         cpu_model=_cpu_model(),
         load_avg_1min=round(os.getloadavg()[0], 2),
         x64=bool(jax.config.jax_enable_x64),
+        matmul_precision=jax.config.jax_default_matmul_precision,
         compilation_cache=jax.config.jax_compilation_cache_dir
         if jax.config.jax_enable_compilation_cache
         else None,
@@ -144,9 +154,9 @@ def _cpu_model() -> str:
     return platform.processor()
 
 
-def _peak_memory_mb() -> tuple[float, str]:
+def _peak_memory_mb(device: bool = True) -> tuple[float, str]:
     """(peak memory [MB], its source): device peak_bytes_in_use, else the process max RSS."""
-    stats = jax.devices()[0].memory_stats() or {}
+    stats = (jax.devices()[0].memory_stats() if device else None) or {}
     if "peak_bytes_in_use" in stats:
         return stats["peak_bytes_in_use"] / MB, "device_peak"
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / MB, "process_maxrss"
@@ -183,6 +193,9 @@ class Compiled:
     program_mb: float | None
 
 
+_COMPILED: set[tuple[int, rl.Settings, int]] = set()
+
+
 @functools.cache
 def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
     """Lower and compile the batched closed loop (cached per process, so tests share it)."""
@@ -197,6 +210,7 @@ def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
     compiled = lowered.compile()
     t2 = time.perf_counter()
     hits1, miss1 = _CACHE_EVENTS.values()
+    _COMPILED.add((n_legs, settings, batch))
     return Compiled(
         fn=compiled,
         lower_s=t1 - t0,
@@ -205,6 +219,11 @@ def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
         cache_misses=miss1 - miss0,
         program_mb=_program_mb(compiled),
     )
+
+
+def _compiled_keys() -> set[tuple[int, rl.Settings, int]]:
+    """(legs, settings, batch) of the programs compiled so far (by ``compile_rollout``)."""
+    return set(_COMPILED)
 
 
 def _program_mb(compiled: jax.stages.Compiled) -> float | None:
@@ -226,16 +245,20 @@ def _program_mb(compiled: jax.stages.Compiled) -> float | None:
 
 
 def time_calls(call, min_s: float = MIN_TIMED_S, max_reps: int = MAX_TIMED_REPS):
-    """(first call [s], timed calls [s]): ``call()`` once to warm up, then repeatedly."""
+    """``call()`` once to warm up, then repeatedly until ``min_s`` of wall time is timed.
+
+    Returns (first call [s], timed calls [s], process CPU s / wall s over the timed calls).
+    """
     t0 = time.perf_counter()
     jax.block_until_ready(call())
     first = time.perf_counter() - t0
     times: list[float] = []
+    c0 = time.process_time()
     while not times or (sum(times) < min_s and len(times) < max_reps):
         t0 = time.perf_counter()
         jax.block_until_ready(call())
         times.append(time.perf_counter() - t0)
-    return first, times
+    return first, times, (time.process_time() - c0) / sum(times)
 
 
 def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> dict:
@@ -246,12 +269,15 @@ def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> d
         robot = load_robot(n_legs)
         params = jax.device_put(batched(rl.default_params(robot), batch))
         keys = jax.device_put(trial_keys(batch))
-        first, times = time_calls(lambda: c.fn(params, keys), min_s)
-    except Exception as e:  # noqa: BLE001 - anything XLA raises for memory
+        first, times, cores = time_calls(lambda: c.fn(params, keys), min_s)
+    except Exception as e:  # XLA raises its runtime error type for memory exhaustion
         if not _is_oom(e):
             raise
-        gc.collect()
         row.update(status="oom", error=str(e).splitlines()[0][:200])
+    finally:
+        params = keys = None  # free the batch's buffers before the next row
+    if row["status"] != "ok":
+        gc.collect()
         return row
     wall = statistics.median(times)
     steps = settings.n_ticks * settings.substeps
@@ -264,6 +290,7 @@ def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> d
         first_call_s=first,
         wall_s=wall,
         reps=len(times),
+        cores_used=cores,
         physics_steps=steps,
         steps_per_s=steps * batch / wall,
         sim_s_per_s=batch * settings.n_ticks * settings.control_dt / wall,
@@ -271,6 +298,7 @@ def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> d
         program_mb=c.program_mb,
         peak_mb=peak,
         mem_source=source,
+        load_1min=round(os.getloadavg()[0], 2),
     )
     return row
 
@@ -280,11 +308,21 @@ def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> d
 # ------------------------------------------------------------------------------------------
 
 
-def bench_peer(n_legs: int, settings: rl.Settings, threads: int, trials: int) -> dict:
-    """One peer row: ``trials`` trials on the C engine over ``threads`` threads."""
+def bench_peer(
+    n_legs: int, settings: rl.Settings, threads: int, trials: int, min_s: float = MIN_TIMED_S
+) -> dict:
+    """One peer row: ``trials`` trials on the C engine over ``threads`` threads.
+
+    The run is repeated until ``min_s`` of wall time is timed (at most PEER_MAX_REPS runs; a
+    peer run of a short horizon takes only tens of ms); the median run is reported.
+    """
     robot = load_robot(n_legs)
-    r = cpu_peer.run_peer(robot, settings, rl.default_params(robot), range(trials), threads)
-    peak, source = _peak_memory_mb()
+    params = rl.default_params(robot)
+    runs: list[cpu_peer.PeerResult] = []
+    while not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS):
+        runs.append(cpu_peer.run_peer(robot, settings, params, range(trials), threads))
+    r = sorted(runs, key=lambda r: r.wall_s)[len(runs) // 2]
+    peak, source = _peak_memory_mb(device=False)
     return dict(
         engine="c-peer",
         legs=n_legs,
@@ -292,12 +330,15 @@ def bench_peer(n_legs: int, settings: rl.Settings, threads: int, trials: int) ->
         threads=r.n_threads,
         status="ok",
         wall_s=r.wall_s,
+        reps=len(runs),
+        cores_used=r.cores_used,
         physics_steps=r.physics_steps,
         steps_per_s=r.steps_per_s,
         sim_s_per_s=trials * settings.n_ticks * settings.control_dt / r.wall_s,
         leg_steps_per_s=r.steps_per_s * n_legs,
         peak_mb=peak,
         mem_source=source,
+        load_1min=round(os.getloadavg()[0], 2),
     )
 
 
@@ -389,7 +430,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-check", action="store_true", help="skip the peer/MJX agreement check")
     ap.add_argument("--budget-s", type=float, help="skip MJX rows that start after this wall s")
     ap.add_argument("--cache", help="persistent compilation cache directory (off by default)")
-    ap.add_argument("--out", default="results/bench.json", help="JSON path (CSV beside it)")
+    ap.add_argument(
+        "--matmul-precision",
+        help="jax_default_matmul_precision (e.g. highest: no TF32 on GPU); default: JAX's",
+    )
+    ap.add_argument(
+        "--out", default="results/bench.json", help="JSON path (CSV and Markdown tables beside it)"
+    )
     return ap.parse_args(argv)
 
 
@@ -435,9 +482,13 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     )
     _print_header(env, settings, plan)
     out = pathlib.Path(args.out)
+
+    def over_budget() -> bool:
+        return bool(args.budget_s) and time.perf_counter() - t_start > args.budget_s
+
     for n_legs in robots:
         for batch in plan[n_legs]:
-            if args.budget_s and time.perf_counter() - t_start > args.budget_s:
+            if over_budget():
                 row = dict(engine="mjx", legs=n_legs, batch=batch, status="skipped (budget)")
             else:
                 row = bench_mjx(n_legs, settings, batch, args.min_time)
@@ -448,11 +499,16 @@ def run_benchmark(args: argparse.Namespace) -> dict:
                 break  # larger batches will not fit either
         if args.peer:
             for th in threads:
-                row = bench_peer(n_legs, settings, th, th * args.peer_trials_per_thread)
+                trials = th * args.peer_trials_per_thread
+                row = bench_peer(n_legs, settings, th, trials, args.min_time)
                 result["peer"].append(row)
                 _print_row(row)
             result["ratio"].append(_ratio(n_legs, result))
-            if not args.no_check:
+            if args.no_check:
+                pass
+            elif over_budget() and (n_legs, settings, 1) not in _compiled_keys():
+                print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
+            else:
                 for row in agreement(n_legs, settings):
                     result["agreement"].append(row)
                     _print_agreement(row)
@@ -460,7 +516,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     result["total_s"] = time.perf_counter() - t_start
     _write(out, result)
     print_table(result)
-    print(f"wrote {out} and {out.with_suffix('.csv')} ({result['total_s']:.0f} s in all)")
+    print(f"wrote {out} (+ .csv, .md) in {result['total_s']:.0f} s")
     return result
 
 
@@ -507,6 +563,7 @@ def _write(out: pathlib.Path, result: dict) -> None:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
+    out.with_suffix(".md").write_text(markdown(result))
 
 
 def _json_default(x):
@@ -528,7 +585,8 @@ def _print_header(env: dict, settings: rl.Settings, plan: dict) -> None:
     )
     print(
         f"host: {env['cpu_model']}, {env['cpu_count']} CPUs ({env['host_cores']} usable), "
-        f"load {env['load_avg_1min']} | compilation cache: {env['compilation_cache'] or 'off'}"
+        f"load {env['load_avg_1min']} | compilation cache: {env['compilation_cache'] or 'off'} "
+        f"| matmul precision: {env['matmul_precision'] or 'default'}"
     )
     print(
         f"settings: {settings.seconds} s = {settings.n_ticks} ticks x {settings.substeps} "
@@ -551,7 +609,8 @@ def _print_row(r: dict) -> None:
     else:
         print(
             f"  c-peer {r['legs']:2d} legs {r['threads']:3d} threads x {r['batch']} trials: "
-            f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s"
+            f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s, "
+            f"{r['cores_used']:.2f} cores used"
         )
     sys.stdout.flush()
 
@@ -570,69 +629,103 @@ def _fmt(x, spec: str) -> str:
     return format(x, spec)
 
 
-def print_table(result: dict) -> None:
-    """The summary table: MJX rows, peer rows, ratios, agreement."""
-    cols = (
-        ("legs", "legs", "d"),
-        ("batch", "batch", "d"),
-        ("compile s", "compile_s", ".1f"),
-        ("lower s", "lower_s", ".1f"),
-        ("cache hit", "cache_hits", "d"),
-        ("steps/s", "steps_per_s", ".3g"),
-        ("sim-s/s", "sim_s_per_s", ".3g"),
-        ("x batch 1", "speedup_vs_b1", ".2f"),
-        ("leg-steps/s", "leg_steps_per_s", ".3g"),
-        ("program MB", "program_mb", ".0f"),
-        ("peak MB", "peak_mb", ".0f"),
-        ("status", "status", "s"),
-    )
+MJX_COLUMNS = (
+    ("legs", "legs", "d"),
+    ("batch", "batch", "d"),
+    ("compile s", "compile_s", ".1f"),
+    ("lower s", "lower_s", ".1f"),
+    ("cache hit", "cache_hits", "d"),
+    ("steps/s", "steps_per_s", ".3g"),
+    ("sim-s/s", "sim_s_per_s", ".3g"),
+    ("x batch 1", "speedup_vs_b1", ".2f"),
+    ("leg-steps/s", "leg_steps_per_s", ".3g"),
+    ("program MB", "program_mb", ".1f"),
+    ("peak MB", "peak_mb", ".0f"),
+    ("cores used", "cores_used", ".2f"),
+    ("load", "load_1min", ".1f"),
+    ("status", "status", "s"),
+)
+PEER_COLUMNS = (
+    ("legs", "legs", "d"),
+    ("threads", "threads", "d"),
+    ("trials", "batch", "d"),
+    ("cores used", "cores_used", ".2f"),
+    ("steps/s", "steps_per_s", ".3g"),
+    ("sim-s/s", "sim_s_per_s", ".3g"),
+    ("leg-steps/s", "leg_steps_per_s", ".3g"),
+    ("load", "load_1min", ".1f"),
+)
+RATIO_COLUMNS = (
+    ("legs", "legs", "d"),
+    ("mjx batch", "mjx_batch", "d"),
+    ("mjx steps/s", "mjx_steps_per_s", ".3g"),
+    ("peer threads", "peer_threads", "d"),
+    ("peer steps/s", "peer_steps_per_s", ".3g"),
+    ("mjx/peer", "ratio", ".2f"),
+    ("mjx/peer 1 thread", "ratio_vs_1_thread", ".2f"),
+)
+AGREEMENT_COLUMNS = (
+    (("legs", "legs", "d"), ("mode", "mode", "s"), ("ticks", "ticks", "d"))
+    + tuple((n, f"{n}_dev", ".1e") for n in COMPARED)
+    + (("agree ticks", "agree_ticks", "d"), ("of", "horizon_ticks", "d"))
+)
+
+
+def tables(result: dict) -> list[tuple[str, tuple, list[dict]]]:
+    """(title, columns, rows) of every summary table of ``result``."""
     env = result["env"]
-    print()
-    print(f"== MJX closed loop on {env['device_kind']} ({env['platform']}) ==")
-    _table([(h, k, f) for h, k, f in cols], result["mjx"])
+    out = [
+        (f"MJX closed loop on {env['device_kind']} ({env['platform']})", MJX_COLUMNS, result["mjx"])
+    ]
     if result["peer"]:
-        print(f"\n== C-engine peer on the host ({env['host_cores']} cores) ==")
-        peer_cols = [
-            ("legs", "legs", "d"),
-            ("threads", "threads", "d"),
-            ("trials", "batch", "d"),
-            ("steps/s", "steps_per_s", ".3g"),
-            ("sim-s/s", "sim_s_per_s", ".3g"),
-            ("leg-steps/s", "leg_steps_per_s", ".3g"),
-        ]
-        _table(peer_cols, result["peer"])
-        print("\n== MJX at its largest batch / peer ==")
-        ratio_cols = [
-            ("legs", "legs", "d"),
-            ("mjx batch", "mjx_batch", "d"),
-            ("mjx steps/s", "mjx_steps_per_s", ".3g"),
-            ("peer threads", "peer_threads", "d"),
-            ("peer steps/s", "peer_steps_per_s", ".3g"),
-            ("mjx/peer", "ratio", ".2f"),
-            ("mjx/peer 1 thread", "ratio_vs_1_thread", ".2f"),
-        ]
-        _table(ratio_cols, result["ratio"])
+        out.append(
+            (f"C-engine peer on the host ({env['host_cores']} cores)", PEER_COLUMNS, result["peer"])
+        )
+        out.append(("MJX at its largest batch / peer", RATIO_COLUMNS, result["ratio"]))
     if result["agreement"]:
         tol = ", ".join(f"{k} {v:g}" for k, v in AGREEMENT_ATOL.items())
-        print(f"\n== max |MJX - peer| over the first ticks, noise off (tolerance: {tol}) ==")
-        agree_cols = [("legs", "legs", "d"), ("mode", "mode", "s"), ("ticks", "ticks", "d")]
-        agree_cols += [(f"{n}", f"{n}_dev", ".1e") for n in COMPARED]
-        agree_cols += [("agree ticks", "agree_ticks", "d"), ("of", "horizon_ticks", "d")]
-        _table(agree_cols, result["agreement"])
+        title = f"max |MJX - peer| over the first ticks, noise off (tolerance: {tol})"
+        out.append((title, AGREEMENT_COLUMNS, result["agreement"]))
+    return out
 
 
-def _table(cols, rows) -> None:
-    cells = [[h for h, _, _ in cols]] + [[_fmt(r.get(k), f) for _, k, f in cols] for r in rows]
-    widths = [max(len(c[i]) for c in cells) for i in range(len(cols))]
-    for j, line in enumerate(cells):
-        print("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)))
-        if j == 0:
-            print("  ".join("-" * w for w in widths))
+def print_table(result: dict) -> None:
+    """The summary tables: MJX rows, peer rows, ratios, agreement."""
+    for title, cols, rows in tables(result):
+        print(f"\n== {title} ==")
+        cells = [[h for h, _, _ in cols]] + [[_fmt(r.get(k), f) for _, k, f in cols] for r in rows]
+        widths = [max(len(c[i]) for c in cells) for i in range(len(cols))]
+        for j, line in enumerate(cells):
+            print("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)))
+            if j == 0:
+                print("  ".join("-" * w for w in widths))
+
+
+def markdown(result: dict) -> str:
+    """The summary tables as Markdown, with the run's environment: paste-ready."""
+    env = result["env"]
+    st = result["settings"]
+    lines = [
+        f"Device {env['device_kind']} ({env['platform']}); host {env['cpu_model']}, "
+        f"{env['host_cores']} cores; jax {env['jax']}, mujoco {env['mujoco']}, mujoco-mjx "
+        f"{env['mujoco_mjx']}, Python {env['python']}; {env['time']}. Settings: {st['seconds']} s "
+        f"({st['n_ticks']} ticks) x {st['substeps']} substeps, solver {st['solver_iterations']}/"
+        f"{st['ls_iterations']}, record every {st['record_every']}; matmul precision "
+        f"{env['matmul_precision'] or 'default'}.",
+    ]
+    for title, cols, rows in tables(result):
+        lines += ["", f"**{title}**", ""]
+        lines.append("| " + " | ".join(h for h, _, _ in cols) + " |")
+        lines.append("|" + "---:|" * len(cols))
+        lines += ["| " + " | ".join(_fmt(r.get(k), f) for _, k, f in cols) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
     configure_cache(args.cache)
+    if args.matmul_precision:
+        jax.config.update("jax_default_matmul_precision", args.matmul_precision)
     return run_benchmark(args)
 
 

@@ -4,7 +4,10 @@ The same MJCF (``mjx_legs.rollout.physics_model``: same timestep, solver and ite
 stepped by ``mujoco.mj_step`` in float64, one ``MjData`` per trial, spread over a
 ``ThreadPoolExecutor`` (``mj_step`` releases the GIL, so the threads run the physics in
 parallel). The per-leg controller of :mod:`mjx_legs.controller` is re-implemented here in plain
-numpy, vectorized over trials x legs, and runs on the host between physics chunks.
+numpy, vectorized over trials x legs. Each thread owns a contiguous chunk of trials and runs it
+through the whole horizon (physics of each trial, then one numpy controller call for the chunk),
+so threads never wait for each other at a tick and one thread's numpy work overlaps the
+others' physics.
 
 One controller tick mirrors ``mjx_legs.rollout`` step by step:
 
@@ -23,7 +26,7 @@ so the Newton solver (3 iterations) would start cold every tick, unlike MJX and 
 
 Randomness: noise comes from ``numpy.random.default_rng(seed)`` per trial, not from JAX's
 stream, so noisy runs agree with MJX in distribution only; with ``noise_std = 0`` and no jitter
-they compute the same thing (see ``tests/test_benchmarks.py``).
+they compute the same thing up to float32 round-off (BENCHMARKS.md, tests/test_benchmarks.py).
 """
 
 from __future__ import annotations
@@ -163,6 +166,7 @@ class PeerResult:
 
     record: rl.Record
     wall_s: float  # wall time of the tick loop (setup excluded) [s]
+    cpu_s: float  # CPU time of the whole process (all threads) over the same span [s]
     physics_steps: int  # C-engine steps per trial
     n_trials: int
     n_threads: int
@@ -171,6 +175,11 @@ class PeerResult:
     def steps_per_s(self) -> float:
         """Robot-steps per wall second: physics steps x trials / wall s."""
         return self.physics_steps * self.n_trials / self.wall_s
+
+    @property
+    def cores_used(self) -> float:
+        """CPU s / wall s: about n_threads when the threads really ran in parallel."""
+        return self.cpu_s / self.wall_s
 
 
 def _scalar(x) -> float:
@@ -184,10 +193,15 @@ def run_peer(
     robot: Robot,
     settings: rl.Settings,
     params: rl.TrialParams,
-    seeds: np.ndarray | list[int],
+    seeds: np.ndarray | list[int] | range,
     n_threads: int = 1,
 ) -> PeerResult:
     """Run ``len(seeds)`` trials of the closed loop on the C engine with ``n_threads`` threads.
+
+    The trials are split into ``n_threads`` contiguous chunks; each thread runs its chunk
+    through the whole horizon (physics per trial, then the numpy controller for the chunk's
+    trials x legs at once), so threads never wait for each other within a run. Trials are
+    independent: the records do not depend on ``n_threads``.
 
     Args:
       robot, settings: as for ``mjx_legs.rollout.make_rollout``.
@@ -201,36 +215,19 @@ def run_peer(
     noise_std, load_unit = _scalar(params.noise_std), _scalar(params.load_unit)
     amputation_time, lift = _scalar(params.amputation_time), _scalar(params.amputation_mode) < 0.5
     disabled = np.broadcast_to(np.asarray(params.disabled) > 0.5, (n_legs,))
+    joint_jitter, yaw_jitter = _scalar(params.joint_jitter), _scalar(params.yaw_jitter)
 
     m = rl.physics_model(robot, settings)
     m.geom_friction[:, 0] *= _scalar(params.friction)
-    act = robot.leg_actuators  # (L, 3)
-    act_flat = act.ravel()
-    touch_adr = robot.touch_adr
-    root = robot.root_body
+    act_flat = robot.leg_actuators.ravel()  # (3 L,) actuator ids, leg-major as targets
+    touch_adr, root = robot.touch_adr, robot.root_body
     weight = robot.weight_per_leg
     ranges = robot.joint_ranges
     lift_target = np_command_to_angle(np.asarray(rl.LIFT_COMMAND), ranges)  # (3,)
+    dt = settings.control_dt
 
-    # --- initial state: neutral stance (+ jitter), controllers in phase with alpha = 0 ----
-    rngs = [np.random.default_rng(s) for s in seeds]
-    datas = []
-    for rng in rngs:
-        d = mujoco.MjData(m)
-        qpos = robot.stand_qpos.copy()
-        qpos[robot.leg_qpos_adr] += _scalar(params.joint_jitter) * rng.standard_normal(
-            robot.leg_qpos_adr.shape
-        )
-        yaw = _scalar(params.yaw_jitter) * rng.standard_normal()
-        qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
-        d.qpos[:] = qpos
-        mujoco.mj_forward(m, d)
-        datas.append(d)
-    legs = np_init_state(n, n_legs)
-    targets = np_command_to_angle(np_motor_commands(legs.o, legs.psi, p.lift_sign)[1], ranges)
-
-    # --- record buffers -------------------------------------------------------------------
     T = settings.n_records
+    nq_rec = m.nq if settings.record_qpos else 0
     rec = dict(
         pos=np.zeros((n, T, 3)),
         yaw=np.zeros((n, T)),
@@ -243,37 +240,43 @@ def run_peer(
         expected=np.zeros((n, T, n_legs)),
         contact=np.zeros((n, T, n_legs), bool),
         active=np.zeros((n, T, n_legs), bool),
-        qpos=np.zeros((n, T, m.nq if settings.record_qpos else 0)),
+        qpos=np.zeros((n, T, nq_rec)),
     )
-    force = np.zeros((n, n_legs))
-    pos = np.zeros((n, 3))
-    xmat = np.zeros((n, 9))
-    qpos_now = np.zeros((n, m.nq))
 
-    def physics(lo: int, hi: int) -> None:
-        for i in range(lo, hi):
-            d = datas[i]
-            d.ctrl[act_flat] = targets[i].ravel()
-            mujoco.mj_step(m, d, nstep=settings.substeps)
-            force[i] = d.sensordata[touch_adr]
-            pos[i] = d.xpos[root]
-            xmat[i] = d.xmat[root]
-            if settings.record_qpos:
-                qpos_now[i] = d.qpos
+    def init(lo: int, hi: int):
+        """MjData of trials lo:hi in the neutral stance (+ jitter), and their noise streams."""
+        rngs = [np.random.default_rng(s) for s in seeds[lo:hi]]
+        datas = []
+        for rng in rngs:
+            d = mujoco.MjData(m)
+            qpos = robot.stand_qpos.copy()
+            qpos[robot.leg_qpos_adr] += joint_jitter * rng.standard_normal(robot.leg_qpos_adr.shape)
+            yaw = yaw_jitter * rng.standard_normal()
+            qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            d.qpos[:] = qpos
+            mujoco.mj_forward(m, d)
+            datas.append(d)
+        return datas, rngs
 
-    bounds = np.linspace(0, n, min(n_threads, n) + 1).round().astype(int)
-    chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
-    pool = concurrent.futures.ThreadPoolExecutor(len(chunks)) if len(chunks) > 1 else None
-    dt = settings.control_dt
-    t0 = time.perf_counter()
-    try:
+    def run_chunk(lo: int, hi: int, datas: list[mujoco.MjData], rngs) -> None:
+        """The closed loop of trials lo:hi, written into ``rec[...][lo:hi]``."""
+        k_trials = hi - lo
+        legs = np_init_state(k_trials, n_legs)  # controllers in phase, alpha = 0
+        targets = np_command_to_angle(np_motor_commands(legs.o, legs.psi, p.lift_sign)[1], ranges)
+        force = np.zeros((k_trials, n_legs))
+        pos = np.zeros((k_trials, 3))
+        xmat = np.zeros((k_trials, 9))
+        qpos = np.zeros((k_trials, nq_rec))
         for k in range(settings.n_ticks):
-            # 1. physics with last tick's targets
-            if pool is None:
-                physics(0, n)
-            else:
-                for f in [pool.submit(physics, lo, hi) for lo, hi in chunks]:
-                    f.result()
+            # 1. physics with last tick's targets (mj_step releases the GIL)
+            for i, d in enumerate(datas):
+                d.ctrl[act_flat] = targets[i].ravel()
+                mujoco.mj_step(m, d, nstep=settings.substeps)
+                force[i] = d.sensordata[touch_adr]
+                pos[i] = d.xpos[root]
+                xmat[i] = d.xmat[root]
+                if nq_rec:
+                    qpos[i] = d.qpos
             t = (k + 1) * dt
             # 2. sensing
             clean = np.clip(force / (weight * load_unit), 0.0, 1.0)
@@ -285,7 +288,7 @@ def run_peer(
             legs = NpLegState(
                 **{
                     f.name: np.where(
-                        active.reshape(active.shape + (1,) * (getattr(new_legs, f.name).ndim - 2)),
+                        active.reshape((n_legs,) + (1,) * (getattr(legs, f.name).ndim - 2)),
                         getattr(new_legs, f.name),
                         getattr(legs, f.name),
                     )
@@ -295,27 +298,37 @@ def run_peer(
             held = np.where(lift, lift_target, targets)
             targets = np.where(active[:, None], np_command_to_angle(cmd, ranges), held)
             if (k + 1) % settings.record_every == 0:
-                j = k // settings.record_every
-                rec["pos"][:, j] = pos
-                rec["yaw"][:, j] = np.arctan2(xmat[:, 3], xmat[:, 0])
-                rec["up_z"][:, j] = xmat[:, 8]
-                rec["o"][:, j] = legs.o
-                rec["alpha"][:, j] = sig["alpha"]
-                rec["load"][:, j] = load
-                rec["f_pred"][:, j] = legs.f_pred
-                rec["error"][:, j] = sig["error"]
-                rec["expected"][:, j] = sig["expected"]
-                rec["contact"][:, j] = force > rl.CONTACT_THRESHOLD * weight
-                rec["active"][:, j] = active
-                if settings.record_qpos:
-                    rec["qpos"][:, j] = qpos_now
-    finally:
-        if pool is not None:
-            pool.shutdown()
-    wall = time.perf_counter() - t0
+                j, sl = k // settings.record_every, slice(lo, hi)
+                rec["pos"][sl, j] = pos
+                rec["yaw"][sl, j] = np.arctan2(xmat[:, 3], xmat[:, 0])
+                rec["up_z"][sl, j] = xmat[:, 8]
+                rec["o"][sl, j] = legs.o
+                rec["alpha"][sl, j] = sig["alpha"]
+                rec["load"][sl, j] = load
+                rec["f_pred"][sl, j] = legs.f_pred
+                rec["error"][sl, j] = sig["error"]
+                rec["expected"][sl, j] = sig["expected"]
+                rec["contact"][sl, j] = force > rl.CONTACT_THRESHOLD * weight
+                rec["active"][sl, j] = active
+                rec["qpos"][sl, j] = qpos
+
+    bounds = np.linspace(0, n, min(n_threads, n) + 1).round().astype(int)
+    chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    states = [init(lo, hi) for lo, hi in chunks]
+    t0, c0 = time.perf_counter(), time.process_time()
+    if len(chunks) == 1:
+        run_chunk(*chunks[0], *states[0])
+    else:
+        with concurrent.futures.ThreadPoolExecutor(len(chunks)) as pool:
+            jobs = zip(chunks, states, strict=True)
+            futures = [pool.submit(run_chunk, *c, *st) for c, st in jobs]
+            for f in futures:
+                f.result()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return PeerResult(
         record=rl.Record(**rec),
         wall_s=wall,
+        cpu_s=cpu,
         physics_steps=settings.n_ticks * settings.substeps,
         n_trials=n,
         n_threads=len(chunks),

@@ -1,0 +1,192 @@
+"""The benchmark harness runs end to end on CPU, and the C-engine peer computes what MJX does.
+
+CI-sized: the 4-legged robot, batch 1 and 2, 10 controller ticks. The two compiled programs
+(batch 1 and 2) are compiled once by the smoke run and reused by the agreement tests
+(``bench.compile_rollout`` is cached per process). Nothing here checks speed.
+"""
+
+import contextlib
+import dataclasses
+import io
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from benchmarks import bench, cpu_peer
+from mjx_legs import controller as ctl
+from mjx_legs import rollout as rl
+from mjx_legs.robots import load_robot
+
+LEGS = 4
+# 10 ticks: round(0.37 s x 27 Hz) = 10 = bench.CHECK_TICKS, so the smoke run's batch-1
+# program is the one the agreement check needs.
+SECONDS = 0.37
+SETTINGS = rl.Settings(seconds=SECONDS)
+# The agreement bounds were measured with XLA:CPU float32; a GPU has other round-off (and may
+# use TF32 matmuls), so there the harness reports the agreement instead of a test asserting it.
+cpu_only = pytest.mark.skipif(
+    jax.default_backend() != "cpu", reason="agreement tolerance calibrated on CPU float32"
+)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    argv = f"--robots {LEGS} --batches 1,2 --seconds {SECONDS} --peer --peer-threads 1,2"
+    argv += f" --peer-trials-per-thread 2 --min-time 0 --out {out}"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        result = bench.run_benchmark(bench.parse_args(argv.split()))
+    return out, result, stdout.getvalue()
+
+
+def test_settings_match_the_smoke_run():
+    assert bench.settings_of(bench.parse_args(["--seconds", str(SECONDS)])) == SETTINGS
+    assert SETTINGS.n_ticks == bench.CHECK_TICKS
+
+
+def test_harness_runs_end_to_end(smoke):
+    out, result, text = smoke
+    saved = json.loads(out.read_text())
+    assert saved["env"]["platform"] == jax.default_backend() and saved["env"]["mujoco"]
+    mjx = saved["mjx"]
+    assert [(r["legs"], r["batch"], r["status"]) for r in mjx] == [(LEGS, 1, "ok"), (LEGS, 2, "ok")]
+    for r in mjx:
+        for key in ("lower_s", "compile_s", "wall_s", "steps_per_s", "sim_s_per_s", "peak_mb"):
+            assert r[key] > 0, key
+        assert r["physics_steps"] == SETTINGS.n_ticks * SETTINGS.substeps
+    assert mjx[0]["speedup_vs_b1"] == pytest.approx(1.0)
+    peer = saved["peer"]
+    assert [r["threads"] for r in peer] == [1, 2] and all(r["steps_per_s"] > 0 for r in peer)
+    assert saved["ratio"][0]["mjx_batch"] == 2 and saved["ratio"][0]["ratio"] > 0
+    assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
+    assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(peer) + 1
+    assert "| mjx/peer |" in out.with_suffix(".md").read_text()
+    # The table comes last.
+    tail = text[text.index("== MJX closed loop") :]
+    assert "steps/s" in tail and "mjx/peer" in tail and "max |MJX - peer|" in tail
+    assert text.rstrip().splitlines()[-1].startswith("wrote ")
+
+
+def test_batch_plan():
+    assert bench.batch_plan(None, [4, 6], 8, 2) == {4: [1, 2, 4, 8], 6: [1, 2, 4, 8]}
+    plan = bench.batch_plan(["1,32", "20=1,64"], [6, 20], 8, 2)
+    assert plan == {6: [1, 32], 20: [1, 64]}
+
+
+@cpu_only
+@pytest.mark.parametrize("mode", ["adaptive", "fixed"])
+def test_peer_agrees_with_mjx(mode, smoke):
+    """Noise off, same start: MJX (float32) and the C engine (float64) stay within tolerance.
+
+    10 ticks (80 physics steps): long enough that the fixed-alpha run feeds every foot load
+    into the CPG and the body moves, short enough that float32 round-off has not yet been
+    amplified by a contact event into a different trajectory. See bench.AGREEMENT_ATOL for the
+    measured deviations and why the bounds are what they are.
+    """
+    rows = {r["mode"]: r for r in bench.agreement(LEGS, SETTINGS)}
+    r = rows[mode]
+    assert r["ticks"] == bench.CHECK_TICKS
+    for name, tol in bench.AGREEMENT_ATOL.items():
+        assert r[f"{name}_dev"] <= tol, f"{mode}: max |mjx - peer| of {name} = {r[name + '_dev']}"
+    assert r["agree_ticks"] == bench.CHECK_TICKS
+
+
+def test_agreement_check_can_fail():
+    """A 10 % different feedback strength in the peer is caught: the bounds are not vacuous."""
+    robot = load_robot(LEGS)
+    c = bench.compile_rollout(LEGS, SETTINGS, 1)
+    params = rl.default_params(
+        robot, noise_std=0.0, controller=ctl.mode_params("fixed", alpha_fixed=bench.CHECK_ALPHA)
+    )
+    wrong = dataclasses.replace(
+        params, controller=ctl.mode_params("fixed", alpha_fixed=0.9 * bench.CHECK_ALPHA)
+    )
+    mjx_o = np.asarray(c.fn(bench.batched(params, 1), bench.trial_keys(1)).o)[0]
+    peer_o = cpu_peer.run_peer(robot, SETTINGS, wrong, [0]).record.o[0]
+    assert np.abs(mjx_o - peer_o).max() > 100 * bench.AGREEMENT_ATOL["o"]
+
+
+def test_peer_does_not_depend_on_threads():
+    robot = load_robot(LEGS)
+    params = rl.default_params(robot)  # with sensor noise: per-trial streams must follow trials
+    one = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 1).record
+    two = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 2).record
+    for f in dataclasses.fields(rl.Record):
+        np.testing.assert_array_equal(getattr(one, f.name), getattr(two, f.name), err_msg=f.name)
+
+
+def test_numpy_controller_matches_controller():
+    """cpu_peer's vectorized numpy controller against mjx_legs.controller.leg_step, leg by leg."""
+    rng = np.random.default_rng(0)
+    for cp in (ctl.default_params(), ctl.mode_params("fixed", alpha_fixed=0.3)):
+        n, legs = 3, LEGS
+        s = cpu_peer.NpLegState(
+            a=rng.normal(size=(n, legs, 2)),
+            o=rng.uniform(-1, 1, (n, legs, 2)),
+            psi=rng.uniform(-1, 1, (n, legs)),
+            ctr_cmd=rng.uniform(-0.4, 0.4, (n, legs)),
+            f_pred=rng.uniform(0, 1, (n, legs)),
+            d_fast=rng.uniform(0, 0.05, (n, legs)),
+            d_slow=rng.uniform(0, 0.05, (n, legs)),
+        )
+        load = rng.uniform(-0.2, 1.2, (n, legs))
+        new, cmd, sig = cpu_peer.np_leg_step(s, load, cpu_peer.NpControllerParams.of(cp))
+        step = jax.jit(ctl.leg_step)
+        for i in range(n):
+            for j in range(legs):
+                st = ctl.LegState(
+                    **{f.name: getattr(s, f.name)[i, j] for f in dataclasses.fields(ctl.LegState)}
+                )
+                jnew, jcmd, jsig = step(st, load[i, j], cp)
+                np.testing.assert_allclose(jcmd, cmd[i, j], rtol=1e-5, atol=1e-6, err_msg="cmd")
+                for f in dataclasses.fields(ctl.LegState):
+                    np.testing.assert_allclose(
+                        getattr(jnew, f.name),
+                        getattr(new, f.name)[i, j],
+                        rtol=1e-5,
+                        atol=1e-6,
+                        err_msg=f.name,
+                    )
+                for k in ("alpha", "error", "expected"):
+                    np.testing.assert_allclose(
+                        getattr(jsig, k), sig[k][i, j], rtol=1e-5, atol=1e-6, err_msg=k
+                    )
+
+
+def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
+    """An XLA resource-exhausted error becomes an "oom" row; larger batches are not tried."""
+
+    def fake_compile(n_legs, settings, batch):
+        if batch >= 4:
+            raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 1 GiB")
+        raise AssertionError("only the out-of-memory path is exercised here")
+
+    monkeypatch.setattr(bench, "compile_rollout", fake_compile)
+    row = bench.bench_mjx(LEGS, SETTINGS, 4, 0.0)
+    assert row["status"] == "oom" and "RESOURCE_EXHAUSTED" in row["error"]
+    with pytest.raises(AssertionError):  # any other error propagates
+        bench.bench_mjx(LEGS, SETTINGS, 2, 0.0)
+
+    tried = []
+
+    def fake_bench(n_legs, settings, batch, min_s):
+        tried.append(batch)
+        return dict(
+            engine="mjx",
+            legs=n_legs,
+            batch=batch,
+            status="oom" if batch >= 4 else "ok",
+            steps_per_s=1.0,
+            sim_s_per_s=1.0,
+            lower_s=0.0,
+            compile_s=0.0,
+        )
+
+    monkeypatch.setattr(bench, "bench_mjx", fake_bench)
+    argv = f"--robots {LEGS} --max-batch 64 --seconds {SECONDS} --out {tmp_path / 'b.json'}"
+    with contextlib.redirect_stdout(io.StringIO()):
+        bench.run_benchmark(bench.parse_args(argv.split()))
+    assert tried == [1, 2, 4]
