@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up mjx_legs in ./.venv (Python 3.12) if needed, then run one of:
-#   bash run.sh            a small study on CPU: results and figures under results/quick
+#   bash run.sh            the quick study on CPU (intact, amputation, baselines on the 6-legged
+#                          robot, 30 s trials): results, figures and claims under results/quick
 #   bash run.sh test       the test suite
 #   bash run.sh -- CMD...  any command inside the environment (e.g. bash run.sh -- mjx-legs walk --legs 6)
 set -euo pipefail
@@ -34,7 +35,13 @@ export PATH="$PWD/.venv/bin:$PATH"
 export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}"
 
 case "${1:-study}" in
-  study) shift || true; exec python -m mjx_legs.cli study --preset quick --out results/quick "$@" ;;
+  study)
+    shift || true
+    out=results/quick
+    for kind in intact amputation baselines; do
+      python -m mjx_legs.cli study --kind "$kind" --preset quick --out "$out" --intact "$out" "$@"
+    done
+    exec python -m mjx_legs.cli report "$out" ;;
   test) shift; exec python -m pytest "$@" ;;
   --) shift; exec "$@" ;;
   *) echo "usage: bash run.sh [study|test|-- CMD...]" >&2; exit 2 ;;

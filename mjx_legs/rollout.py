@@ -177,13 +177,17 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     return m
 
 
-def make_rollout(robot: Robot, settings: Settings) -> Callable[[TrialParams, jax.Array], Record]:
+def make_rollout(
+    robot: Robot, settings: Settings, device: jax.Device | None = None
+) -> Callable[[TrialParams, jax.Array], Record]:
     """The closed-loop trial of ``robot`` under ``settings``: ``rollout(params, key) -> Record``.
 
-    Pure and traceable: ``jax.jit(jax.vmap(rollout))`` runs a batch of trials.
+    Pure and traceable: ``jax.jit(jax.vmap(rollout))`` runs a batch of trials. The MJX model
+    the rollout closes over lives on ``device``, by default this process's first local device
+    (``jax.devices()[0]`` would be process 0's device under ``jax.distributed``).
     """
     m = physics_model(robot, settings)
-    mx = mjx.put_model(m)
+    mx = mjx.put_model(m, device=device or jax.local_devices()[0])
     n_legs = robot.n_legs
     touch_adr = jnp.asarray(robot.touch_adr)
     act = jnp.asarray(robot.leg_actuators)  # (L, 3)

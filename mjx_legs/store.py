@@ -1,0 +1,221 @@
+"""Study results: chunk files while a study runs, one netCDF file per study and robot after.
+
+Why xarray + netCDF (HDF5, through h5netcdf): every array carries named axes (``trial``,
+``leg``, ``time``, ...) and coordinates (each trial's seed, mode, rates, noise, amputation
+pattern, friction...), so selections read ``ds.speed_end.where(ds.mode == "fixed")`` instead of
+index bookkeeping; the study spec, versions and model hash travel inside the file as
+attributes; files open lazily (only the variables touched are read, so a 500-trial file with
+time series loads in milliseconds); and netCDF/HDF5 is a standard format that any language
+(C, Fortran, Julia, R, MATLAB, ...) reads without this package.
+
+Final file ``<out>/<study>-legs<n>.nc``, dimensions:
+  trial (N), leg (L), leg2 (L), series (S <= N), time (T'), xyz (3), neuron (2).
+Coordinates on ``trial``: every trial parameter (see :class:`mjx_legs.study.TrialTable`):
+  seed, group, mode, a_slow, a_fast, b_slow, b_fast, alpha_fixed, learn, noise_std, friction,
+  joint_jitter, yaw_jitter, amputation_time (+inf: none), amputation_mode, n_amputated,
+  pattern, and ``disabled`` (trial, leg).
+Data variables: the per-trial metrics of :func:`mjx_legs.metrics.trial_metrics` on (trial,),
+  (trial, leg) or (trial, leg, leg2); time series of the saved trials on (series, time, ...):
+  pos (xyz), yaw, up_z, o (leg, neuron), alpha, load, f_pred, error, expected, contact, active.
+  ``series`` holds the global trial index of each saved trial (``ds.alpha.sel(series=12)``);
+  ``time`` [s] the record times kept (every ``series_every``-th record).
+Attributes: study (canonical JSON of the whole study), study_name, n_legs, run_key,
+  package_version, git_commit, model_hash, jax_version, jaxlib_version, mujoco_version,
+  mujoco_mjx_version, platform, device_kind, n_devices, n_processes, chunk_size, tile,
+  record_dt [s], series_every, gait_classes.
+
+Chunk files ``<out>/<study>-legs<n>.chunks/chunk-00012-<key>.npz`` (numpy ``.npz``): arrays
+``trial`` (n,), ``m.<metric>`` (n, ...), ``series_trial`` (s,), ``s.<field>`` (s, T', ...) and
+``key``. Written to a temporary name and moved into place with ``os.replace``, so a chunk file
+either exists complete or not at all.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+import xarray as xr
+
+from mjx_legs.metrics import GAIT_CLASSES
+
+CHUNK_DIGITS = 5  # chunk-00012: up to 100 000 chunks per study and robot
+# Compression of every variable in the final file (zlib level 4: most of the gain of level 9
+# at a fraction of the time; series of contact flags and smooth signals shrink several-fold).
+COMPRESSION = {"zlib": True, "complevel": 4}
+
+# Record fields saved as time series, with their dimensions after (series, time).
+SERIES_DIMS = {
+    "pos": ("xyz",),
+    "yaw": (),
+    "up_z": (),
+    "o": ("leg", "neuron"),
+    "alpha": ("leg",),
+    "load": ("leg",),
+    "f_pred": ("leg",),
+    "error": ("leg",),
+    "expected": ("leg",),
+    "contact": ("leg",),
+    "active": ("leg",),
+}
+SERIES_UNITS = {"pos": "m", "yaw": "rad"}
+
+METRIC_UNITS = {
+    "speed_pre": "m/s",
+    "speed_end": "m/s",
+    "heading_change": "rad",
+    "gait_time": "s",
+    "readapt_time": "s",
+    "rel_phase_pre": "rad",
+    "rel_phase_end": "rad",
+    "wave_lag_pre": "rad",
+    "wave_lag_end": "rad",
+}
+
+
+# --- Chunk files ------------------------------------------------------------------------------
+
+
+def chunk_dir(out_dir: pathlib.Path, study_name: str, n_legs: int) -> pathlib.Path:
+    return pathlib.Path(out_dir) / f"{study_name}-legs{n_legs}.chunks"
+
+
+def result_path(out_dir: pathlib.Path, study_name: str, n_legs: int) -> pathlib.Path:
+    return pathlib.Path(out_dir) / f"{study_name}-legs{n_legs}.nc"
+
+
+def chunk_path(directory: pathlib.Path, index: int, key: str) -> pathlib.Path:
+    return pathlib.Path(directory) / f"chunk-{index:0{CHUNK_DIGITS}d}-{key}.npz"
+
+
+def _atomic_write(path: pathlib.Path, write) -> None:
+    """Call ``write(tmp_path)``, fsync, then ``os.replace`` the temporary file onto ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def write_chunk(path: pathlib.Path, chunk: dict[str, np.ndarray], key: str) -> None:
+    """Write one chunk atomically. chunk: ``trial``, ``m.*``, ``series_trial``, ``s.*`` arrays."""
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, key=np.array(key), **chunk)
+
+    _atomic_write(pathlib.Path(path), write)
+
+
+def read_chunk(path: pathlib.Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files if k != "key"}
+
+
+def concat_chunks(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Concatenate chunks (in trial order) along their first axis.
+
+    Chunks without saved time series lack the ``s.*`` arrays; the others are concatenated.
+    """
+    keys = dict.fromkeys(k for c in chunks for k in c)
+    return {k: np.concatenate([c[k] for c in chunks if k in c]) for k in keys}
+
+
+# --- The final dataset ------------------------------------------------------------------------
+
+
+def build_dataset(
+    table,
+    results: dict[str, np.ndarray],
+    leg_names: tuple[str, ...],
+    times: np.ndarray,
+    attrs: dict,
+) -> xr.Dataset:
+    """The results of one study on one robot as a Dataset.
+
+    table: :class:`mjx_legs.study.TrialTable` (N trials); results: concatenated chunks (rows
+    in trial order); leg_names: (L,); times: (T',) [s] of the saved series; attrs: metadata.
+    """
+    if not np.array_equal(results["trial"], table.trial):
+        raise ValueError("chunk results do not cover the trials 0..N-1 in order")
+    coords = {
+        "trial": table.trial,
+        "leg": list(leg_names),
+        "leg2": list(leg_names),
+        "series": results["series_trial"].astype(np.int64),
+        "time": times.astype(np.float64),
+        "xyz": ["x", "y", "z"],
+        "neuron": [1, 2],
+    }
+    for name, col in table.columns().items():
+        if name != "trial":
+            coords[name] = (("trial", "leg") if col.ndim == 2 else ("trial",), col)
+    data = {}
+    for key, value in results.items():
+        if key.startswith("m."):
+            name = key[2:]
+            dims = ("trial", "leg", "leg2")[: value.ndim]
+            data[name] = xr.Variable(dims, value, _metric_attrs(name))
+        elif key.startswith("s."):
+            name = key[2:]
+            dims = ("series", "time") + SERIES_DIMS[name]
+            data[name] = xr.Variable(dims, value, _unit_attrs(SERIES_UNITS.get(name)))
+    ds = xr.Dataset(data, coords=coords, attrs=attrs)
+    ds["amputation_time"].attrs["units"] = "s"
+    ds["time"].attrs["units"] = "s"
+    return ds
+
+
+def _unit_attrs(unit: str | None) -> dict:
+    return {"units": unit} if unit else {}
+
+
+def _metric_attrs(name: str) -> dict:
+    attrs = _unit_attrs(METRIC_UNITS.get(name))
+    if name.startswith("gait_class"):
+        attrs["flag_values"] = np.arange(len(GAIT_CLASSES), dtype=np.int32)
+        attrs["flag_meanings"] = " ".join(GAIT_CLASSES)
+    return attrs
+
+
+def write_dataset(ds: xr.Dataset, path: pathlib.Path) -> pathlib.Path:
+    """Write ``ds`` to netCDF (h5netcdf) atomically; returns ``path``."""
+    path = pathlib.Path(path)
+    encoding = {
+        name: dict(COMPRESSION)
+        for name, var in ds.variables.items()
+        if var.dtype.kind in "fiub" and var.ndim > 0
+    }
+    _atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding))
+    return path
+
+
+def load(path: str | os.PathLike, lazy: bool = True) -> xr.Dataset:
+    """Open a results file: ``ds = mjx_legs.store.load("results/intact-legs6.nc")``.
+
+    Lazy by default (variables are read when used); ``lazy=False`` reads everything and closes
+    the file.
+    """
+    ds = xr.open_dataset(path, engine="h5netcdf")
+    if lazy:
+        return ds
+    with ds:
+        return ds.load()
+
+
+def read_attr(path: pathlib.Path, name: str) -> str | None:
+    """One global attribute of a results file (None if the file or attribute is missing)."""
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            return ds.attrs.get(name)
+    except (OSError, ValueError):
+        return None

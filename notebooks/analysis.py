@@ -1,0 +1,144 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # mjx_legs: analysis of stored study results
+#
+# This notebook reads the results files of the intact, amputation, baselines and sensitivity
+# studies (`<study>-legs<n>.nc`, see `mjx_legs/store.py`) from the directory in the
+# environment variable `MJX_LEGS_RESULTS` (default `results/quick`, what `bash run.sh`
+# writes), draws the figures of the reproduction report and computes the claims table of
+# SPEC §5. Every figure and number comes from `mjx_legs.report` and `mjx_legs.claims`, the
+# same code as `mjx-legs report RESULTS_DIR`; a figure whose study is missing is skipped with
+# the reason.
+#
+# The notebook is kept as a plain-text twin, `notebooks/analysis.py` (jupytext "percent"
+# format); edit that file and regenerate the `.ipynb` with
+# `jupytext --to ipynb notebooks/analysis.py` (a test checks that the two match).
+
+# %%
+import os
+import pathlib
+
+from IPython.display import Markdown, display
+
+from mjx_legs import claims, report
+
+# %matplotlib inline
+
+root = pathlib.Path.cwd()
+if not (root / "mjx_legs").is_dir() and (root.parent / "mjx_legs").is_dir():
+    root = root.parent  # the notebook runs in notebooks/; results paths are from the repository
+RESULTS = pathlib.Path(os.environ.get("MJX_LEGS_RESULTS", "results/quick"))
+if not RESULTS.is_absolute():
+    RESULTS = root / RESULTS
+results, found = report.load(RESULTS)
+print(f"results from {RESULTS}")
+for note in found.notes:
+    print(" ", note)
+
+# %% [markdown]
+# ## Runs
+#
+# Which study each file holds, on which device and code version, and how many trials.
+
+# %%
+meta = report.run_metadata(found)
+keys = ["kind", "study", "robot", "trials", "groups", "seconds", "device", "wall", "git_commit"]
+display(Markdown("\n".join(report.markdown_table(meta, keys)) if meta else "no results files"))
+
+# %% [markdown]
+# ## Single trials
+#
+# The feedback strength alpha of every leg over one trial, starting from alpha = 0 with all
+# legs in phase; on the right a trial in which legs are lost at the dashed line (their
+# learners freeze, so their alpha stays flat). Each leg's alpha rises until its foot-load
+# prediction error settles.
+
+# %%
+fig = report.draw("alpha", results)
+
+# %% [markdown]
+# Stance (black) and swing (white) of every leg: intact at the end of a trial, and an
+# amputated trial around the amputation and at its end (disabled legs grey).
+
+# %%
+fig = report.draw("gait-diagram", results)
+
+# %% [markdown]
+# The phase of every leg relative to the first active one. From the in-phase start the lags
+# spread out until they lock into a pattern; after an amputation the remaining legs re-lock.
+
+# %%
+fig = report.draw("relative-phase", results)
+
+# %% [markdown]
+# ## Distributions over trials
+#
+# Converged alpha per leg (mean over the last 3 s) across trials: intact, and for the legs that
+# remain after an amputation. Claim 3 asks for a narrow range per leg when intact.
+
+# %%
+fig = report.draw("alpha-distribution", results)
+
+# %% [markdown]
+# Forward speed over the last 3 s: intact, the amputated trials just before the amputation,
+# and after it by the number of legs lost (dotted: the 2 cm/s walking threshold).
+
+# %%
+fig = report.draw("speed", results)
+
+# %% [markdown]
+# How quickly a gait forms: the fraction of trials whose legs have locked into a non-trivial
+# phase pattern (held for 3 s) by time t, for the adaptive learner and the baselines (fixed
+# alpha, slow learner only, fast learner only, no feedback). The dotted line is 5 CPG cycles.
+
+# %%
+fig = report.draw("gait-time", results)
+
+# %% [markdown]
+# After an amputation: the fraction of trials whose remaining legs have formed a new gait by
+# time t after the amputation, by number of legs lost.
+
+# %%
+fig = report.draw("readapt", results)
+
+# %% [markdown]
+# Which gait each condition ends in (nearest phase template over the last 3 s). Claim 2
+# expects trot on 4 legs, bipod on 6 and metachronal waves on 8 and 20.
+
+# %%
+fig = report.draw("gait-class", results)
+
+# %% [markdown]
+# ## Sensitivity
+#
+# If a sensitivity study (`sweeps/sensitivity.py`) is present: per robot and plane of the
+# learner's parameters, the fraction of trials forming a gait, the gait-formed time, speed,
+# converged alpha and re-adaptation after an amputation at each grid point.
+
+# %%
+try:
+    figures = report.sensitivity_figures(results)  # shown at the end of the cell
+except report.Skip as e:
+    print(f"skipped sensitivity: {e}")
+
+# %% [markdown]
+# ## Claims of SPEC §5
+#
+# Each claim is split into measurable parts; each part has a threshold, a 95 % confidence
+# interval and a verdict computed by the rules printed under the table (`mjx_legs/claims.py`).
+
+# %%
+rows = claims.evaluate(results)
+display(Markdown(claims.to_markdown(rows)))
