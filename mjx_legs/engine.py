@@ -66,8 +66,7 @@ by ``MAX_TILE`` and by the study size (next power of two >= N), at least ``MIN_T
 On one H100, XLA's buffer assignment (temporaries + outputs) per trial was 0.73 MB for 6 legs
 x 30 s at tile 4096 (estimate 1.23 MB) and 0.74 MB for 20 legs x 5 s at tile 1024 (estimate
 2.30 MB); small tiles carry a fixed ~30 MB of scratch that the estimate ignores.
-Wall times measured: quick presets on the 2-core CPU 50-90 s each (compile about 35 s);
-6 legs, 4096 trials x 30 s on one H100 in 70 s including the compile.
+Speed is measured by benchmarks/bench.py only (see BENCHMARKS.md).
 """
 
 from __future__ import annotations
