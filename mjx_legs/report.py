@@ -333,16 +333,20 @@ def _panels(robots: list[int], n_cols: int = 2):
     return fig, flat
 
 
-def alpha_distribution_figure(results: Results) -> plt.Figure:
-    """Converged alpha per leg (last 3 s) over trials: intact vs. the remaining legs after an
-    amputation, one panel per robot."""
-    robots = _robots_with(results, "intact", "amputation", "baselines")
-    robots = [
+def _robots_with_trials(results: Results) -> list[int]:
+    """Robots with adaptive intact trials (intact or baselines study) or amputated trials."""
+    return [
         n
-        for n in robots
+        for n in sorted(results)
         if claims.intact_trials(results[n])[0] is not None
         or claims.amputation_trials(results[n])[0] is not None
     ]
+
+
+def alpha_distribution_figure(results: Results) -> plt.Figure:
+    """Converged alpha per leg (last 3 s) over trials: intact vs. the remaining legs after an
+    amputation, one panel per robot."""
+    robots = _robots_with_trials(results)
     if not robots:
         raise Skip("no intact or amputation results")
     fig, axes = _panels(robots)
@@ -371,12 +375,7 @@ def alpha_distribution_figure(results: Results) -> plt.Figure:
 def speed_figure(results: Results) -> plt.Figure:
     """Forward speed over trials: intact, amputated before and after the amputation, and by
     number of legs lost; one panel per robot."""
-    robots = [
-        n
-        for n in sorted(results)
-        if claims.intact_trials(results[n])[0] is not None
-        or claims.amputation_trials(results[n])[0] is not None
-    ]
+    robots = _robots_with_trials(results)
     if not robots:
         raise Skip("no intact or amputation results")
     fig, axes = _panels(robots)
