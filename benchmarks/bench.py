@@ -34,6 +34,8 @@ Markdown tables beside it.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import contextlib
 import csv
 import dataclasses
 import functools
@@ -56,9 +58,11 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from mujoco import mjx
 
 from benchmarks import cpu_peer
 from mjx_legs import controller as ctl
+from mjx_legs import engine
 from mjx_legs import rollout as rl
 from mjx_legs.robots import load_robot
 
@@ -193,24 +197,172 @@ class Compiled:
     program_mb: float | None
 
 
-_COMPILED: set[tuple[int, rl.Settings, int]] = set()
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """A named change of the benchmarked program, for the optimization study (``--variant``).
+
+    settings: (field, value) overrides of :class:`mjx_legs.rollout.Settings`;
+    precision: ``jax.default_matmul_precision`` while tracing (None: JAX's default);
+    options: (name, value) XLA compile options over the run's base options (``base_options``);
+    stage: "closed-loop" (the full trial), "physics" (``physics_rollout``: the same MJX steps
+    under an open-loop command, no sensing, controller or record) or "study" (the program
+    studies compile, :func:`mjx_legs.engine.program`: the closed loop plus every metric), for
+    the profile by stage.
+    """
+
+    name: str = "base"
+    settings: tuple[tuple[str, object], ...] = ()
+    precision: str | None = None
+    options: tuple[tuple[str, object], ...] = ()
+    stage: str = "closed-loop"
+
+    def apply(self, settings: rl.Settings) -> rl.Settings:
+        return dataclasses.replace(settings, **dict(self.settings))
+
+
+BASE = Variant()
+STAGES = ("closed-loop", "physics", "study")
+# Open-loop command of the "physics" stage: every joint swings +-OPEN_LOOP_AMPLITUDE [rad] about
+# the stance posture at the CPG's 1.4 Hz, legs in phase, so the feet make and break contact
+# as in walking (MJX's Newton solver stops early once converged: a robot standing still
+# would cost less per step than a walking one).
+OPEN_LOOP_AMPLITUDE = 0.3
+OPEN_LOOP_HZ = 1.4
+SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(rl.Settings))
+
+
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "on", "yes"):
+        return True
+    if low in ("false", "off", "no"):
+        return False
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_variant(text: str) -> Variant:
+    """``"name:key=value,key=value"``: Settings fields, ``matmul_precision``, ``xla_*`` options.
+
+    ``deterministic=off`` is short for ``xla_gpu_deterministic_ops=false``.
+    """
+    name, sep, body = text.partition(":")
+    if not sep or not name or not body:
+        raise ValueError(f"--variant {text!r}: expected NAME:key=value[,key=value...]")
+    settings, options, precision, stage = [], [], None, "closed-loop"
+    for item in body.split(","):
+        key, eq, raw = item.partition("=")
+        key = key.strip()
+        if not eq:
+            raise ValueError(f"--variant {text!r}: {item!r} is not key=value")
+        value = _value(raw.strip())
+        if key in SETTINGS_FIELDS:
+            settings.append((key, value))
+        elif key == "matmul_precision":
+            precision = str(value)
+        elif key == "stage":
+            if value not in STAGES:
+                raise ValueError(f"--variant {text!r}: stage {value!r}, one of {STAGES}")
+            stage = str(value)
+        elif key == "deterministic":
+            options.append(("xla_gpu_deterministic_ops", bool(value)))
+        elif key.startswith("xla_"):
+            options.append((key, value))
+        else:
+            allowed = ", ".join(
+                SETTINGS_FIELDS + ("matmul_precision", "stage", "deterministic", "xla_*")
+            )
+            raise ValueError(f"--variant {text!r}: unknown key {key!r}; allowed: {allowed}")
+    return Variant(name, tuple(settings), precision, tuple(options), stage)
+
+
+def base_options(platform: str, deterministic: bool = True) -> tuple[tuple[str, object], ...]:
+    """XLA compile options of every row: on GPU, deterministic kernels, as studies run
+    (mjx_legs.engine sets the same flag through XLA_FLAGS); none on CPU."""
+    return (("xla_gpu_deterministic_ops", True),) if platform == "gpu" and deterministic else ()
+
+
+_COMPILED: set[tuple] = set()
+
+
+def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True) -> tuple:
+    """The arguments of a ``batch``-trial call: (params, keys), or for the "study" stage the
+    engine's (params, seed, trial index); placed on the default device if ``device``."""
+    params = batched(rl.default_params(robot), batch)
+    if stage == "study":
+        args = (params, np.uint32(0), np.arange(batch, dtype=np.uint32))
+    else:
+        args = (params, trial_keys(batch))
+    return jax.device_put(args) if device else args
+
+
+def physics_rollout(robot, settings: rl.Settings):
+    """``run(params, key) -> root positions (n_ticks, 3)``: MJX physics alone, for profiling.
+
+    The same model, substeps and tick loop as :func:`mjx_legs.rollout.make_rollout`, driven by
+    an open-loop command (OPEN_LOOP_AMPLITUDE at OPEN_LOOP_HZ) instead of the controllers;
+    ``params`` and ``key`` are taken only to share the closed loop's call signature.
+    """
+    mx = mjx.put_model(rl.physics_model(robot, settings), device=jax.local_devices()[0])
+    act = jnp.asarray(robot.leg_actuators).reshape(-1)
+    stand = jnp.asarray(robot.stand_qpos, jnp.float32)[jnp.asarray(robot.leg_qpos_adr)]
+    stand = stand.reshape(-1)
+
+    def run(params, key):
+        del params, key
+        data = mjx.forward(mx, mjx.make_data(mx).replace(qpos=jnp.asarray(robot.stand_qpos)))
+
+        def tick(data, k):
+            phase = 2 * jnp.pi * OPEN_LOOP_HZ * k * settings.control_dt
+            ctrl = data.ctrl.at[act].set(stand + OPEN_LOOP_AMPLITUDE * jnp.sin(phase))
+            data, _ = jax.lax.scan(
+                lambda d, _: (mjx.step(mx, d), None),
+                data.replace(ctrl=ctrl),
+                None,
+                settings.substeps,
+                unroll=settings.unroll,
+            )
+            return data, data.xpos[robot.root_body]
+
+        return jax.lax.scan(tick, data, jnp.arange(settings.n_ticks))[1]
+
+    return run
 
 
 @functools.cache
-def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
-    """Lower and compile the batched closed loop (cached per process, so tests share it)."""
+def compile_rollout(
+    n_legs: int,
+    settings: rl.Settings,
+    batch: int,
+    precision: str | None = None,
+    options: tuple[tuple[str, object], ...] = (),
+    stage: str = "closed-loop",
+) -> Compiled:
+    """Lower and compile the batched closed loop (cached per process, so tests share it).
+
+    precision: matmul precision while tracing; options: XLA compile options (name, value);
+    stage: "closed-loop", or "physics" (:func:`physics_rollout`). Thread-safe for distinct
+    arguments: XLA compiles without the GIL, so ``precompile`` runs several at once.
+    """
     robot = load_robot(n_legs)
-    fn = jax.jit(jax.vmap(rl.make_rollout(robot, settings)))
-    params = batched(rl.default_params(robot), batch)
-    keys = trial_keys(batch)
+    if stage == "study":
+        fn = engine.program(robot, settings)
+    else:
+        make = rl.make_rollout if stage == "closed-loop" else physics_rollout
+        fn = jax.jit(jax.vmap(make(robot, settings)))
     t0 = time.perf_counter()
-    lowered = fn.lower(params, keys)
+    with jax.default_matmul_precision(precision) if precision else contextlib.nullcontext():
+        lowered = fn.lower(*call_args(robot, batch, stage, device=False))
     t1 = time.perf_counter()
     hits0, miss0 = _CACHE_EVENTS.values()
-    compiled = lowered.compile()
+    compiled = lowered.compile(compiler_options=dict(options)) if options else lowered.compile()
     t2 = time.perf_counter()
     hits1, miss1 = _CACHE_EVENTS.values()
-    _COMPILED.add((n_legs, settings, batch))
+    _COMPILED.add((n_legs, settings, batch, precision, options, stage))
     return Compiled(
         fn=compiled,
         lower_s=t1 - t0,
@@ -221,8 +373,42 @@ def compile_rollout(n_legs: int, settings: rl.Settings, batch: int) -> Compiled:
     )
 
 
-def _compiled_keys() -> set[tuple[int, rl.Settings, int]]:
-    """(legs, settings, batch) of the programs compiled so far (by ``compile_rollout``)."""
+def fit_row(n_legs: int, batch: int, settings: rl.Settings, options=()) -> dict:
+    """Compile (do not run) ``batch`` trials of the study program (closed loop + metrics,
+    :func:`mjx_legs.engine.program`) under ``settings``; XLA's peak memory estimate of the
+    program against the device's memory limit (``bytes_limit``; None on CPU)."""
+    c = compile_rollout(n_legs, settings, batch, None, options, "study")
+    limit = (jax.devices()[0].memory_stats() or {}).get("bytes_limit")
+    row = dict(legs=n_legs, batch=batch, seconds=settings.seconds, program_mb=c.program_mb)
+    row.update(compile_s=c.compile_s, device_limit_mb=limit / MB if limit else None)
+    if limit and c.program_mb is not None:
+        row.update(fits=c.program_mb <= limit / MB, mb_per_trial=c.program_mb / batch)
+    return row
+
+
+def precompile(jobs: list[tuple], workers: int) -> float:
+    """Compile every ``compile_rollout(*job)`` on ``workers`` threads; returns the wall [s].
+
+    Tracing holds the GIL, so lowerings still take turns; XLA compilations overlap. Each row's
+    ``compile_s`` is then measured while others compile (cache events are counted globally,
+    so per-row cache hits are only exact with one worker). Failures are left for the row.
+    """
+    t0 = time.perf_counter()
+
+    def one(job):
+        try:
+            compile_rollout(*job)
+        except Exception as e:  # the row reports it (out of memory) or raises it again
+            return e
+        return None
+
+    with concurrent.futures.ThreadPoolExecutor(max(1, workers)) as pool:
+        list(pool.map(one, dict.fromkeys(jobs)))
+    return time.perf_counter() - t0
+
+
+def _compiled_keys() -> set[tuple]:
+    """(legs, settings, batch, precision, options, stage) of the programs compiled so far."""
     return set(_COMPILED)
 
 
@@ -261,21 +447,28 @@ def time_calls(call, min_s: float = MIN_TIMED_S, max_reps: int = MAX_TIMED_REPS)
     return first, times, (time.process_time() - c0) / sum(times)
 
 
-def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> dict:
-    """One MJX row: compile, then time the compiled call of ``batch`` trials."""
-    row: dict = dict(engine="mjx", legs=n_legs, batch=batch, status="ok")
+def bench_mjx(
+    n_legs: int,
+    settings: rl.Settings,
+    batch: int,
+    min_s: float,
+    precision: str | None = None,
+    options: tuple[tuple[str, object], ...] = (),
+    variant: str = "base",
+    stage: str = "closed-loop",
+) -> dict:
+    """One MJX row: compile (or take the precompiled program), then time ``batch`` trials."""
+    row: dict = dict(engine="mjx", variant=variant, legs=n_legs, batch=batch, status="ok")
     try:
-        c = compile_rollout(n_legs, settings, batch)
-        robot = load_robot(n_legs)
-        params = jax.device_put(batched(rl.default_params(robot), batch))
-        keys = jax.device_put(trial_keys(batch))
-        first, times, cores = time_calls(lambda: c.fn(params, keys), min_s)
+        c = compile_rollout(n_legs, settings, batch, precision, options, stage)
+        args = call_args(load_robot(n_legs), batch, stage)
+        first, times, cores = time_calls(lambda: c.fn(*args), min_s)
     except Exception as e:  # XLA raises its runtime error type for memory exhaustion
         if not _is_oom(e):
             raise
         row.update(status="oom", error=str(e).splitlines()[0][:200])
     finally:
-        params = keys = None  # free the batch's buffers before the next row
+        args = None  # free the batch's buffers before the next row
     if row["status"] != "ok":
         gc.collect()
         return row
@@ -283,6 +476,7 @@ def bench_mjx(n_legs: int, settings: rl.Settings, batch: int, min_s: float) -> d
     steps = settings.n_ticks * settings.substeps
     peak, source = _peak_memory_mb()
     row.update(
+        substeps=settings.substeps,
         lower_s=c.lower_s,
         compile_s=c.compile_s,
         cache_hits=c.cache_hits,
@@ -342,7 +536,12 @@ def bench_peer(
     )
 
 
-def agreement(n_legs: int, settings: rl.Settings, ticks: int = CHECK_TICKS) -> list[dict]:
+def agreement(
+    n_legs: int,
+    settings: rl.Settings,
+    ticks: int = CHECK_TICKS,
+    options: tuple[tuple[str, object], ...] = (),
+) -> list[dict]:
     """MJX (jit, batch 1) against the peer, noise off, same start: max |difference|.
 
     Two runs: the default adaptive controller, and a fixed strong alpha (CHECK_ALPHA) whose
@@ -351,7 +550,7 @@ def agreement(n_legs: int, settings: rl.Settings, ticks: int = CHECK_TICKS) -> l
     ``agree_ticks``, how many ticks all fields stay within AGREEMENT_ATOL.
     """
     robot = load_robot(n_legs)
-    c = compile_rollout(n_legs, settings, 1)
+    c = compile_rollout(n_legs, settings, 1, None, options)
     n_frames = max(1, min(ticks // settings.record_every, settings.n_records))
     out = []
     for mode, cp in (
@@ -435,6 +634,36 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="jax_default_matmul_precision (e.g. highest: no TF32 on GPU); default: JAX's",
     )
     ap.add_argument(
+        "--variant",
+        action="append",
+        type=parse_variant,
+        default=[],
+        help="an extra program to time, NAME:key=value,... (Settings fields, matmul_precision, "
+        "deterministic=off, xla_* compile options), e.g. sub4:substeps=4; repeatable",
+    )
+    ap.add_argument(
+        "--variant-batches",
+        help="batch per robot for the variants, e.g. 6=4096,20=4096 (default: the robot's "
+        "largest batch); robots not named get no variant rows when this is given",
+    )
+    ap.add_argument(
+        "--fit",
+        help="compile only, at --fit-seconds: does this batch fit in device memory? "
+        "e.g. 20=16384 (XLA's peak estimate of the program against the device's limit)",
+    )
+    ap.add_argument("--fit-seconds", type=float, default=rl.Settings.seconds)
+    ap.add_argument(
+        "--compile-workers",
+        type=int,
+        default=1,
+        help="compile every program first on this many threads (1: compile row by row)",
+    )
+    ap.add_argument(
+        "--no-deterministic",
+        action="store_true",
+        help="GPU: compile without xla_gpu_deterministic_ops (studies run with it)",
+    )
+    ap.add_argument(
         "--out", default="results/bench.json", help="JSON path (CSV and Markdown tables beside it)"
     )
     return ap.parse_args(argv)
@@ -460,6 +689,19 @@ def configure_cache(directory: str | None) -> None:
         jax.config.update("jax_enable_compilation_cache", False)
 
 
+def variant_plan(spec: str | None, plan: dict[int, list[int]]) -> dict[int, int]:
+    """{legs: batch} of the variant rows: ``6=4096,20=4096``, or each robot's largest batch."""
+    if not spec:
+        return {n: max(b) for n, b in plan.items()}
+    out = {}
+    for item in spec.split(","):
+        legs, eq, batch = item.partition("=")
+        if not eq:
+            raise ValueError(f"--variant-batches {spec!r}: expected LEGS=BATCH[,LEGS=BATCH]")
+        out[int(legs)] = int(batch)
+    return {n: b for n, b in out.items() if n in plan}
+
+
 def run_benchmark(args: argparse.Namespace) -> dict:
     """Run the sweep described by ``args``; write JSON + CSV after every row; print the table."""
     t_start = time.perf_counter()
@@ -469,12 +711,18 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     gpu = env["platform"] != "cpu"
     max_batch = args.max_batch or DEFAULT_MAX_BATCH["gpu" if gpu else "cpu"]
     plan = batch_plan(args.batches, robots, max_batch, args.batch_factor)
+    variants: list[Variant] = list(getattr(args, "variant", []) or [])
+    vplan = variant_plan(getattr(args, "variant_batches", None), plan) if variants else {}
+    base_opts = base_options(env["platform"], not getattr(args, "no_deterministic", False))
+    env["base_options"] = dict(base_opts)
+    env["compile_workers"] = getattr(args, "compile_workers", 1)
     cores = cpu_peer.host_cores()
     threads = sorted({cores if t == "all" else int(t) for t in args.peer_threads.split(",")})
     result = dict(
         env=env,
         settings=dataclasses.asdict(settings) | dict(n_ticks=settings.n_ticks),
         args=vars(args),
+        variants=[dataclasses.asdict(v) for v in variants],
         mjx=[],
         peer=[],
         ratio=[],
@@ -483,20 +731,54 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     _print_header(env, settings, plan)
     out = pathlib.Path(args.out)
 
+    fits = (
+        variant_plan(getattr(args, "fit", None), {n: [0] for n in robots})
+        if getattr(args, "fit", None)
+        else {}
+    )
+    fit_settings = dataclasses.replace(settings, seconds=getattr(args, "fit_seconds", 30.0))
+
+    def fit_job(n_legs, batch):
+        return (n_legs, fit_settings, batch, None, base_opts, "study")
+
+    def job(n_legs, batch, v: Variant = BASE):
+        return (n_legs, v.apply(settings), batch, v.precision, base_opts + v.options, v.stage)
+
+    if env["compile_workers"] > 1:
+        jobs = [job(n, b) for n in robots for b in plan[n]]
+        jobs += [job(n, vplan[n], v) for v in variants for n in robots if n in vplan]
+        if args.peer and not args.no_check:
+            jobs += [job(n, 1) for n in robots]
+        jobs += [fit_job(n, b) for n, b in fits.items()]
+        wall = precompile(jobs, env["compile_workers"])
+        result["precompile_s"] = wall
+        print(f"compiled {len(set(jobs))} programs on {env['compile_workers']} threads "
+              f"in {wall:.0f} s")  # fmt: skip
+
     def over_budget() -> bool:
         return bool(args.budget_s) and time.perf_counter() - t_start > args.budget_s
 
+    def mjx_row(n_legs, batch, v: Variant = BASE) -> dict:
+        if over_budget():
+            return dict(engine="mjx", variant=v.name, legs=n_legs, batch=batch,
+                        status="skipped (budget)")  # fmt: skip
+        _, s, b, precision, options, stage = job(n_legs, batch, v)
+        return bench_mjx(n_legs, s, b, args.min_time, precision, options, v.name, stage)
+
     for n_legs in robots:
         for batch in plan[n_legs]:
-            if over_budget():
-                row = dict(engine="mjx", legs=n_legs, batch=batch, status="skipped (budget)")
-            else:
-                row = bench_mjx(n_legs, settings, batch, args.min_time)
+            row = mjx_row(n_legs, batch)
             result["mjx"].append(row)
             _print_row(row)
             _write(out, result)
             if row["status"] == "oom":
                 break  # larger batches will not fit either
+        for v in variants:
+            if n_legs in vplan:
+                row = mjx_row(n_legs, vplan[n_legs], v)
+                result["mjx"].append(row)
+                _print_row(row)
+                _write(out, result)
         if args.peer:
             for th in threads:
                 trials = th * args.peer_trials_per_thread
@@ -506,13 +788,17 @@ def run_benchmark(args: argparse.Namespace) -> dict:
             result["ratio"].append(_ratio(n_legs, result))
             if args.no_check:
                 pass
-            elif over_budget() and (n_legs, settings, 1) not in _compiled_keys():
+            elif over_budget() and job(n_legs, 1) not in _compiled_keys():
                 print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
             else:
-                for row in agreement(n_legs, settings):
+                for row in agreement(n_legs, settings, options=base_opts):
                     result["agreement"].append(row)
                     _print_agreement(row)
             _write(out, result)
+    for n_legs, batch in fits.items():
+        row = fit_row(n_legs, batch, fit_settings, base_opts)
+        result.setdefault("fit", []).append(row)
+        print(f"  fit {n_legs} legs x {batch} trials x {fit_settings.seconds} s: {row}")
     result["total_s"] = time.perf_counter() - t_start
     _write(out, result)
     print_table(result)
@@ -522,7 +808,11 @@ def run_benchmark(args: argparse.Namespace) -> dict:
 
 def _ratio(n_legs: int, result: dict) -> dict:
     """MJX at this robot's largest batch that ran, over the peer (all threads and 1 thread)."""
-    ok = [r for r in result["mjx"] if r["legs"] == n_legs and r["status"] == "ok"]
+    ok = [
+        r
+        for r in result["mjx"]
+        if r["legs"] == n_legs and r["status"] == "ok" and r.get("variant", "base") == "base"
+    ]
     peers = [r for r in result["peer"] if r["legs"] == n_legs]
     row: dict = dict(legs=n_legs)
     if ok and peers:
@@ -541,14 +831,19 @@ def _ratio(n_legs: int, result: dict) -> dict:
 
 
 def _with_speedups(result: dict) -> None:
-    for r in result["mjx"]:
-        base = [
-            b
-            for b in result["mjx"]
-            if b["legs"] == r["legs"] and b["batch"] == 1 and b["status"] == "ok"
-        ]
-        if r["status"] == "ok" and base:
-            r["speedup_vs_b1"] = r["steps_per_s"] / base[0]["steps_per_s"]
+    """Add ``speedup_vs_b1`` (base rows, against batch 1) and, for variant rows, the ratios to
+    the base row of the same robot and batch: ``sim_vs_base`` (simulated s per wall s, which
+    stays comparable when substeps change) and ``compile_vs_base``."""
+    ok = [r for r in result["mjx"] if r["status"] == "ok"]
+    base = {(r["legs"], r["batch"]): r for r in ok if r.get("variant", "base") == "base"}
+    for r in ok:
+        b1 = base.get((r["legs"], 1))
+        if r.get("variant", "base") == "base" and b1:
+            r["speedup_vs_b1"] = r["steps_per_s"] / b1["steps_per_s"]
+        ref = base.get((r["legs"], r["batch"]))
+        if r.get("variant", "base") != "base" and ref:
+            r["sim_vs_base"] = r["sim_s_per_s"] / ref["sim_s_per_s"]
+            r["compile_vs_base"] = r["compile_s"] / ref["compile_s"]
 
 
 def _write(out: pathlib.Path, result: dict) -> None:
@@ -598,11 +893,12 @@ def _print_header(env: dict, settings: rl.Settings, plan: dict) -> None:
 
 
 def _print_row(r: dict) -> None:
+    tag = f" [{r['variant']}]" if r.get("variant", "base") != "base" else ""
     if r["status"] != "ok":
-        print(f"  {r['engine']:6s} {r['legs']:2d} legs batch {r['batch']:6d}: {r['status']}")
+        print(f"  {r['engine']:6s} {r['legs']:2d} legs batch {r['batch']:6d}{tag}: {r['status']}")
     elif r["engine"] == "mjx":
         print(
-            f"  mjx    {r['legs']:2d} legs batch {r['batch']:6d}: compile {r['lower_s']:.1f}+"
+            f"  mjx    {r['legs']:2d} legs batch {r['batch']:6d}{tag}: compile {r['lower_s']:.1f}+"
             f"{r['compile_s']:.1f} s, {r['steps_per_s']:.3g} steps/s, "
             f"{r['sim_s_per_s']:.3g} sim-s/s"
         )
@@ -630,6 +926,7 @@ def _fmt(x, spec: str) -> str:
 
 
 MJX_COLUMNS = (
+    ("variant", "variant", "s"),
     ("legs", "legs", "d"),
     ("batch", "batch", "d"),
     ("compile s", "compile_s", ".1f"),
@@ -638,6 +935,8 @@ MJX_COLUMNS = (
     ("steps/s", "steps_per_s", ".3g"),
     ("sim-s/s", "sim_s_per_s", ".3g"),
     ("x batch 1", "speedup_vs_b1", ".2f"),
+    ("sim vs base", "sim_vs_base", ".2f"),
+    ("compile vs base", "compile_vs_base", ".2f"),
     ("leg-steps/s", "leg_steps_per_s", ".3g"),
     ("program MB", "program_mb", ".1f"),
     ("peak MB", "peak_mb", ".0f"),

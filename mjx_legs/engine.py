@@ -29,6 +29,10 @@ Execution model
   (:func:`run_key`): the study as seen by this robot, the model, the code of the result-
   producing modules, chunk size, tile, placement, platform, device kind and versions. A changed
   spec therefore never reuses stale chunks.
+- **Compile ahead.** All robots' programs start compiling at once on background threads
+  (tracing takes turns on the GIL, XLA compilations overlap), and each robot runs as soon as
+  its own program is ready, while the others still compile: a cold study costs about the
+  slowest compilation plus the run, not the sum of the compilations.
 - **Keys.** Trial i's JAX key is ``fold_in(key(study seed), i)`` (i = global trial index).
 
 Bit-identity (measured December 2026, jax 0.11.2; tests/test_engine.py checks the CPU rows)
@@ -86,7 +90,7 @@ import subprocess
 import sys
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import jax
 import numpy as np
@@ -505,7 +509,7 @@ def run_study(
     chunk_size: int | None = None,
     progress: bool = True,
     *,
-    tile: int | None = None,
+    tile: int | Mapping[int, int] | None = None,
     memory_budget: int | None = None,
     devices: Sequence | None = None,
     placement: str = "device",
@@ -517,8 +521,9 @@ def run_study(
     """Run every trial of ``spec`` on each robot; returns {n_legs: path of the results file}.
 
     spec: a Study or a study file. chunk_size: trials per chunk file (default: one call),
-    rounded up to whole tiles. tile: trials per device per call (default: from the memory
-    budget [bytes per device]). devices: local devices to use (default all). placement:
+    rounded up to whole tiles. tile: trials per device per call, one number or {n_legs: tile}
+    (default, and for robots a mapping leaves out: from the memory budget [bytes per device]).
+    devices: local devices to use (default all). placement:
     "device" or "spmd" (module doc). keep_chunks: keep the chunk files after assembling.
     on_chunk(n_legs, chunk index): called after each chunk file is written (progress hooks).
     wait_timeout: [s] how long processes wait for each other's files (None: forever).
@@ -535,8 +540,11 @@ def run_study(
     st.check_resolved(study)
     if placement not in PLACEMENTS:
         raise st.StudyError(f"placement = {placement!r}: one of {', '.join(PLACEMENTS)}")
-    for name, v in (("chunk_size", chunk_size), ("tile", tile), ("memory_budget", memory_budget)):
+    tiles = tile if isinstance(tile, Mapping) else {}
+    for name, v in (("chunk_size", chunk_size), ("memory_budget", memory_budget)):
         _check_option(name, v)
+    for n, v in tiles.items() or [(None, tile)]:
+        _check_option("tile" if n is None else f"tile[{n}]", v)
     tables = {n: st.expand(study, n) for n in study.robots}  # host-side, before any compile
     deterministic = deterministic and request_deterministic_gpu()
     run = _Run(
@@ -557,7 +565,9 @@ def run_study(
             "are not reproducible bit for bit, and chunks will not be reused",
             stacklevel=2,
         )
-    return {n: run.robot(tables[n]) for n in study.robots}
+    with concurrent.futures.ThreadPoolExecutor(max(1, len(tables))) as pool:
+        run.pending = {n: pool.submit(run.compile, tables[n]) for n in study.robots}
+        return {n: run.robot(tables[n]) for n in study.robots}
 
 
 @dataclasses.dataclass
@@ -574,15 +584,20 @@ class _Run:
     keep_chunks: bool
     on_chunk: Callable[[int, int], None] | None
     wait_timeout: float | None
+    # {n_legs: Future of compile()}: set by run_study, which starts every robot's compilation.
+    pending: dict = dataclasses.field(default_factory=dict)
 
-    def robot(self, table: st.TrialTable) -> pathlib.Path:
-        """Run (or resume, or reuse) one robot's trials; returns its results file."""
+    def _state(self, table: st.TrialTable):
+        """(robot, plan, run key, results path, chunk dir, chunks this process must run)."""
         study, robot = self.study, robots.load_robot(table.n_legs)
-        plan = make_plan(robot, study.settings(), len(table), self.devices, **self.plan_options)
+        opts = dict(self.plan_options)
+        if isinstance(opts["tile"], Mapping):
+            opts["tile"] = opts["tile"].get(robot.n_legs)
+        plan = make_plan(robot, study.settings(), len(table), self.devices, **opts)
         key = run_key(study, robot, plan, self.devices, self.placement, self.deterministic)
         final = store.result_path(self.out_dir, study.name, robot.n_legs)
         if store.read_attr(final, "run_key") == key:
-            return final
+            return robot, plan, key, final, None, []
         cdir = store.chunk_dir(self.out_dir, study.name, robot.n_legs)
         pid, n_proc = jax.process_index(), jax.process_count()
         todo = [
@@ -590,6 +605,25 @@ class _Run:
             for c in range(plan.n_chunks)
             if c % n_proc == pid and not store.chunk_path(cdir, c, key).exists()
         ]
+        return robot, plan, key, final, cdir, todo
+
+    def compile(self, table: st.TrialTable) -> list | None:
+        """The executables of this robot's program, or None when no chunk is left to run."""
+        robot, plan, _, _, _, todo = self._state(table)
+        return self._executables(robot, plan, table) if todo else None
+
+    def _executables(self, robot, plan, table) -> list:
+        study = self.study
+        return compile_program(
+            robot, study.settings(), table, study.seed, plan.tile, self.devices, self.placement
+        )
+
+    def robot(self, table: st.TrialTable) -> pathlib.Path:
+        """Run (or resume, or reuse) one robot's trials; returns its results file."""
+        robot, plan, key, final, cdir, todo = self._state(table)
+        if cdir is None:
+            return final
+        pid = jax.process_index()
         if todo:
             self.chunks(robot, table, plan, key, cdir, todo)
         if pid == 0:
@@ -609,10 +643,10 @@ class _Run:
         with tqdm(total=len(todo), desc=label, unit="chunk", disable=not self.progress) as bar:
             bar.set_postfix_str(f"compiling {plan.tile} trials/device x {plan.n_devices} device(s)")
             t0 = time.perf_counter()
-            exe = compile_program(
-                robot, study.settings(), table, study.seed, plan.tile, self.devices, self.placement
-            )
-            bar.set_postfix_str(f"compiled in {time.perf_counter() - t0:.0f} s")
+            pending = self.pending.get(robot.n_legs)
+            exe = pending.result() if pending is not None else None
+            exe = exe or self._executables(robot, plan, table)
+            bar.set_postfix_str(f"compiled (waited {time.perf_counter() - t0:.0f} s)")
             done, t0 = 0, time.perf_counter()
             for c in todo:
                 index = plan.chunk(c)

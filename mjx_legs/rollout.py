@@ -56,6 +56,8 @@ class Settings:
     record_every: controller ticks per recorded frame (1 records at 27 Hz).
     solver_iterations, ls_iterations: MJX Newton solver and line-search iterations.
     record_qpos: also record the full ``qpos`` (for rendering videos).
+    unroll: physics substeps per iteration of the compiled substep loop (``lax.scan``'s
+      ``unroll``; 1 = a rolled loop). Changes speed and compile time, not the result.
     """
 
     seconds: float = 30.0
@@ -64,11 +66,12 @@ class Settings:
     solver_iterations: int = 3
     ls_iterations: int = 6
     record_qpos: bool = False
+    unroll: int = 1
 
     def __post_init__(self):
         if not (self.seconds > 0 and math.isfinite(self.seconds)):
             raise ValueError(f"seconds must be a positive number, got {self.seconds!r}")
-        for name in ("substeps", "record_every", "solver_iterations", "ls_iterations"):
+        for name in ("substeps", "record_every", "solver_iterations", "ls_iterations", "unroll"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -203,7 +206,11 @@ def make_rollout(
     def physics(model, data, targets):
         data = data.replace(ctrl=data.ctrl.at[act].set(targets))
         data, _ = jax.lax.scan(
-            lambda d, _: (mjx.step(model, d), None), data, None, settings.substeps
+            lambda d, _: (mjx.step(model, d), None),
+            data,
+            None,
+            settings.substeps,
+            unroll=settings.unroll,
         )
         return data
 

@@ -36,6 +36,10 @@ def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     argv = f"--robots {LEGS} --batches 1,2 --seconds {SECONDS} --peer --peer-threads 1,2"
     argv += f" --peer-trials-per-thread 2 --min-time 0 --out {out}"
+    # The optimization-study paths: variants (one Settings knob, the physics-only stage), the
+    # compile-only memory fit of the study program, all compiled up front on 2 threads.
+    argv += f" --variant u2:unroll=2 --variant phys:stage=physics --variant-batches {LEGS}=2"
+    argv += f" --fit {LEGS}=2 --fit-seconds {SECONDS} --compile-workers 2"
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):
         result = bench.run_benchmark(bench.parse_args(argv.split()))
@@ -52,22 +56,66 @@ def test_harness_runs_end_to_end(smoke):
     saved = json.loads(out.read_text())
     assert saved["env"]["platform"] == jax.default_backend() and saved["env"]["mujoco"]
     mjx = saved["mjx"]
-    assert [(r["legs"], r["batch"], r["status"]) for r in mjx] == [(LEGS, 1, "ok"), (LEGS, 2, "ok")]
+    assert [(r["variant"], r["legs"], r["batch"], r["status"]) for r in mjx] == [
+        ("base", LEGS, 1, "ok"),
+        ("base", LEGS, 2, "ok"),
+        ("u2", LEGS, 2, "ok"),
+        ("phys", LEGS, 2, "ok"),
+    ]
     for r in mjx:
         for key in ("lower_s", "compile_s", "wall_s", "steps_per_s", "sim_s_per_s", "peak_mb"):
             assert r[key] > 0, key
         assert r["physics_steps"] == SETTINGS.n_ticks * SETTINGS.substeps
     assert mjx[0]["speedup_vs_b1"] == pytest.approx(1.0)
+    for r in mjx[2:]:
+        assert r["sim_vs_base"] > 0 and r["compile_vs_base"] > 0 and "speedup_vs_b1" not in r
+    assert saved["precompile_s"] > 0 and saved["env"]["compile_workers"] == 2
+    [fit] = saved["fit"]
+    assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
+    assert fit["compile_s"] > 0
     peer = saved["peer"]
     assert [r["threads"] for r in peer] == [1, 2] and all(r["steps_per_s"] > 0 for r in peer)
     assert saved["ratio"][0]["mjx_batch"] == 2 and saved["ratio"][0]["ratio"] > 0
     assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
     assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(peer) + 1
+    # The ratio to the peer uses base rows only.
+    assert saved["ratio"][0]["mjx_steps_per_s"] == mjx[1]["steps_per_s"]
     assert "| mjx/peer |" in out.with_suffix(".md").read_text()
     # The table comes last.
     tail = text[text.index("== MJX closed loop") :]
     assert "steps/s" in tail and "mjx/peer" in tail and "max |MJX - peer|" in tail
     assert text.rstrip().splitlines()[-1].startswith("wrote ")
+
+
+def test_unrolled_substeps_compute_the_same_trial(smoke):
+    """Settings.unroll changes the loop structure, not the arithmetic."""
+    robot = load_robot(LEGS)
+    args = bench.call_args(robot, 2)
+    base = bench.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
+    unrolled = bench.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
+    for name in ("pos", "o", "load", "alpha"):
+        np.testing.assert_allclose(
+            getattr(unrolled, name), getattr(base, name), atol=1e-5, err_msg=name
+        )
+
+
+def test_parse_variant():
+    v = bench.parse_variant("fast:substeps=4,solver_iterations=2,matmul_precision=highest")
+    assert v.name == "fast" and v.precision == "highest" and v.stage == "closed-loop"
+    assert v.apply(SETTINGS) == dataclasses.replace(SETTINGS, substeps=4, solver_iterations=2)
+    v = bench.parse_variant("nd:deterministic=off,xla_gpu_autotune_level=0,stage=physics")
+    assert v.options == (("xla_gpu_deterministic_ops", False), ("xla_gpu_autotune_level", 0))
+    assert v.stage == "physics" and v.apply(SETTINGS) == SETTINGS
+    for bad, says in (
+        ("nocolon", "NAME:key=value"),
+        ("x:substeps", "is not key=value"),
+        ("x:bogus=1", "unknown key 'bogus'"),
+        ("x:stage=gpu", "stage 'gpu'"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            bench.parse_variant(bad)
+    assert bench.variant_plan("6=64,20=8", {6: [1, 2], 20: [1], 4: [1]}) == {6: 64, 20: 8}
+    assert bench.variant_plan(None, {6: [1, 32], 20: [1, 4]}) == {6: 32, 20: 4}
 
 
 def test_batch_plan():
@@ -159,7 +207,7 @@ def test_numpy_controller_matches_controller():
 def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
     """An XLA resource-exhausted error becomes an "oom" row; larger batches are not tried."""
 
-    def fake_compile(n_legs, settings, batch):
+    def fake_compile(n_legs, settings, batch, *_):
         if batch >= 4:
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 1 GiB")
         raise AssertionError("only the out-of-memory path is exercised here")
@@ -172,7 +220,7 @@ def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
 
     tried = []
 
-    def fake_bench(n_legs, settings, batch, min_s):
+    def fake_bench(n_legs, settings, batch, min_s, *_):
         tried.append(batch)
         return dict(
             engine="mjx",

@@ -7,6 +7,7 @@ share a JAX_COMPILATION_CACHE_DIR.
 """
 
 import dataclasses
+import json
 import os
 import pathlib
 import socket
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_legs import engine, robots, store
+from mjx_legs import engine, robots, store, summary
 from mjx_legs import study as st
 
 TILE = 2
@@ -297,3 +298,43 @@ def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_e
             np.testing.assert_allclose(var, reference[name], atol=1e-4, err_msg=name)
         else:
             np.testing.assert_array_equal(var, reference[name], err_msg=name)
+
+
+def test_paper_driver_runs_every_kind_on_one_program(reference, tmp_path):
+    """sweeps/paper.py: intact, amputation, baselines in one process, one tile, one program."""
+    from sweeps import paper
+
+    before = len(engine._COMPILED)
+    argv = ["--preset", "quick", "--robots", "4", "--seconds", str(STUDY.seconds)]
+    argv += ["--tile", str(TILE), "--out", str(tmp_path), "--no-progress"]
+    assert paper.main(argv) == 0
+    # The shared Settings and tile are the reference study's: nothing new was compiled.
+    assert len(engine._COMPILED) == before
+    timing = json.loads((tmp_path / "paper-timing.json").read_text())
+    assert list(timing["kinds"]) == list(st.KINDS) and timing["tiles"] == {"4": TILE}
+    assert timing["kinds"]["intact"]["trials"] == {"4": st.QUICK_TRIALS["intact"]}
+    intact = store.load(tmp_path / "intact-legs4.nc", lazy=False)
+    base = store.load(tmp_path / "baselines-legs4.nc", lazy=False)
+    fixed = base.alpha_fixed.values[base.group.values == "fixed"]
+    mean_alpha = summary.mean_converged_alpha(intact)
+    np.testing.assert_allclose(fixed, mean_alpha, rtol=1e-6)
+    amp = store.load(tmp_path / "amputation-legs4.nc", lazy=False)
+    assert (amp.amputation_time.values == STUDY.seconds / 2).all()
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--kinds", "intact,walk"], "'walk' is not a study kind"),
+        (["--kinds", "baselines"], "baselines need intact"),
+        (["--kinds", "baselines,intact"], "intact must run before baselines"),
+        (["--robots", "5"], "5"),
+        (["--tile", "0"], "--tile = 0"),
+    ],
+)
+def test_paper_driver_rejects_bad_input_before_compiling(argv, says, monkeypatch, capsys):
+    from sweeps import paper
+
+    monkeypatch.setattr(engine, "compile_program", lambda *a: pytest.fail("compiled"))
+    assert paper.main(argv + ["--out", "/nonexistent/never-written"]) == 2
+    assert says in capsys.readouterr().err

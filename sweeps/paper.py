@@ -1,0 +1,128 @@
+"""The whole study of SPEC §3 in one process: intact, amputation and baselines on every robot.
+
+    python sweeps/paper.py --out results/paper                     # GPU: everything, 4 robots
+    python sweeps/paper.py --kinds intact,amputation --out DIR     # the 4 x 700-trial core
+    python sweeps/paper.py --preset quick --out results/quick      # the CPU-sized version
+
+The kinds run one after the other through mjx_legs.engine.run_study, with one tile per robot
+for all of them (by default the tile of the largest intact/amputation study), so each robot
+compiles ONE program that every kind reuses; the baselines take their fixed alpha from the
+intact results just written. All robots compile at once at the start (the engine's compile
+ahead). With ``JAX_COMPILATION_CACHE_DIR`` set (run.sh sets it) a second run of the same
+robots and settings loads the programs from the cache instead of compiling them.
+
+Prints each kind's wall time and summary table, and writes ``<out>/paper-timing.json``
+(wall time per kind and in total, tiles, device). Rerunning resumes like every sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+
+if __package__ in (None, ""):  # run as a script: python sweeps/paper.py
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+import jax
+
+from mjx_legs import engine, robots, summary
+from mjx_legs import study as st
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="sweeps/paper.py", description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", choices=st.PRESETS, default="paper")
+    ap.add_argument("--kinds", default=",".join(st.KINDS), help="comma-separated, in this order")
+    ap.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
+    ap.add_argument("--seconds", type=float, help="simulated time per trial [s] (default 30)")
+    ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
+    ap.add_argument("--save-series", type=int, help="series for the first N trials per group")
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper"))
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def studies(args: argparse.Namespace) -> list[st.Study]:
+    """The validated studies of ``args``, in run order (errors before anything compiles)."""
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    for k in kinds:
+        if k not in st.KINDS:
+            raise st.StudyError(f"--kinds: {k!r} is not a study kind; one of {', '.join(st.KINDS)}")
+    if "baselines" in kinds and "intact" not in kinds:
+        raise st.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
+    if "baselines" in kinds and kinds.index("baselines") < kinds.index("intact"):
+        raise st.StudyError("--kinds: intact must run before baselines")
+    if args.tile is not None and args.tile < 1:
+        raise st.StudyError(f"--tile = {args.tile}: a whole number >= 1")
+    out = []
+    for k in kinds:
+        s = st.preset(args.preset, k)
+        top = {}
+        if args.robots:
+            top["robots"] = st._parse_robots(args.robots)
+        if args.seconds is not None:
+            top["seconds"] = args.seconds
+        if args.save_series is not None:
+            top["save_series"] = args.save_series
+        s = dataclasses.replace(s, **top)
+        if k == "amputation" and args.seconds is not None and args.seconds <= 15.0:
+            # keep the amputation mid-trial, as the amputation sweep does
+            half = args.seconds / 2
+            groups = tuple(dataclasses.replace(g, amputation_time=half) for g in s.groups)
+            s = dataclasses.replace(s, groups=groups)
+        out.append(st.validate(s, "command line"))
+    return out
+
+
+def shared_tiles(plan: list[st.Study], tile: int | None) -> dict[int, int]:
+    """{n_legs: tile}: ``tile``, or per robot the tile of its largest non-baseline study."""
+    sizes = {}
+    for s in plan:
+        if s.name == "baselines" and len(plan) > 1:
+            continue
+        for n in s.robots:
+            sizes[n] = max(sizes.get(n, 0), len(st.expand(s, n)))
+    if tile:
+        return {n: tile for n in sizes}
+    device = jax.local_devices()[0]
+    return {
+        n: engine.choose_tile(robots.load_robot(n), plan[0].settings(), size, device)
+        for n, size in sizes.items()
+    }
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        plan = studies(args)
+    except st.StudyError as e:
+        print(f"sweeps/paper.py: error: {e}", file=sys.stderr)
+        return 2
+    engine.request_deterministic_gpu()  # before the first device is touched (choose_tile)
+    tiles = shared_tiles(plan, args.tile)
+    print("tiles: " + ", ".join(f"{n} legs {t}" for n, t in tiles.items()), flush=True)
+    timing = dict(device=jax.local_devices()[0].device_kind, tiles=tiles, kinds={})
+    t_start = time.perf_counter()
+    for s in plan:
+        t0 = time.perf_counter()
+        if s.name == "baselines":
+            s = st.with_fixed_alpha(s, engine.fixed_alpha_reference(s, args.out, args.out))
+        paths = engine.run_study(s, args.out, tile=tiles, progress=not args.no_progress)
+        wall = time.perf_counter() - t0
+        trials = {n: len(st.expand(s, n)) for n in s.robots}
+        timing["kinds"][s.name] = dict(wall_s=wall, trials=trials)
+        print(f"\n{s.name}: {sum(trials.values())} trials in {wall:.1f} s")
+        print(summary.format_table(summary.summarize_files(paths)), flush=True)
+    timing["total_s"] = time.perf_counter() - t_start
+    print(f"\npaper study ({', '.join(timing['kinds'])}): {timing['total_s']:.1f} s in all")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "paper-timing.json").write_text(json.dumps(timing, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
