@@ -85,13 +85,20 @@ def main(argv=None) -> dict:
     for d in (cache, args.out / "cold", args.out / "warm"):
         shutil.rmtree(d, ignore_errors=True)
     result: dict = dict(command_extra=extra)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    def save():  # after every stage: a run cut short keeps what it measured
+        (args.out / "paper_wall.json").write_text(json.dumps(result, indent=1))
+
     result["cold"] = run_paper(args.out / "cold", cache, CORE_KINDS, extra)
+    save()
     result["warm"] = run_paper(args.out / "warm", cache, CORE_KINDS, extra)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
+    save()
     if args.baselines:
         result["baselines"] = run_paper(args.out / "cold", cache, "intact,amputation,baselines",
                                         extra)  # fmt: skip
-    (args.out / "paper_wall.json").write_text(json.dumps(result, indent=1))
+        save()
 
     t = result["cold"]["timing"]
     print(f"\n== paper study ({CORE_KINDS}) on {t['device']}; tiles {t['tiles']} ==")

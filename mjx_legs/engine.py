@@ -65,11 +65,13 @@ device: ``GPU_MEMORY_FRACTION`` of the allocator's limit, ``CPU_MEMORY_BUDGET`` 
 by ``MAX_TILE`` and by the study size (next power of two >= N), at least ``MIN_TILE``.
 ``bytes_per_trial = record + metrics + physics`` with
   record  = n_records * (4 * (5 + 7 L) + 2 L)  [+ 4 nq with record_qpos]  (the Record fields),
-  metrics = METRIC_COPIES * n_records * L^2 * 8   (complex64 (T, L, L) pair-phase arrays),
+  metrics = METRIC_COPIES * n_records * L * 8       (complex64 (T, L) phasor arrays)
+            + WINDOW_COPIES * window * L^2 * 8    (the lock test's window of pair products),
   physics = PHYSICS_COPIES * bytes of one mjx.Data.
-On one H100, XLA's buffer assignment (temporaries + outputs) per trial was 0.73 MB for 6 legs
-x 30 s at tile 4096 (estimate 1.23 MB) and 0.74 MB for 20 legs x 5 s at tile 1024 (estimate
-2.30 MB); small tiles carry a fixed ~30 MB of scratch that the estimate ignores.
+XLA's memory_analysis() of the 20-legged, 30 s program on CPU (tile 4): temporaries 1.04 MB +
+outputs 0.51 MB per trial (estimate 2.3 MB). Before the lock test ran as a scan over records
+(metrics.lock_flags) it held (T, L, L) arrays: 6.67 MB of temporaries per trial for the same
+program. Small tiles carry a fixed ~30 MB of scratch that the estimate ignores.
 Speed is measured by benchmarks/bench.py only (see BENCHMARKS.md).
 """
 
@@ -116,11 +118,13 @@ DEFAULT_MAX_TILE = 1024  # other platforms: unmeasured, a middle ground between 
 # only binds for very long horizons (a 20-legged, 30 s trial needs about 11 MB).
 CPU_MEMORY_BUDGET = 2 * 2**30
 GPU_MEMORY_FRACTION = 0.5  # of the allocator's limit per device: XLA needs room for scratch
-# Working-set multipliers: XLA's memory_analysis() of the compiled CPU program (tile 4, 4 s)
-# measured temporaries + outputs of 59 KB per trial on 4 legs and 176 KB on 8 legs, i.e. about
-# one mjx.Data copy plus 1-2 (T, L, L) complex64 arrays on top of the record. 4 + 4 copies
-# overestimate that by 2.5x: margin for backends that fuse less (GPU) and for scratch.
-METRIC_COPIES = 4
+# Working-set multipliers. XLA's memory_analysis() of the compiled CPU program, 20 legs x 30 s,
+# tile 4: 0.42 MB of temporaries per trial for the closed loop alone (about one mjx.Data), 1.04
+# MB with the metrics, i.e. about 5 (T, L) complex64 arrays more. 8 phasor copies, 2 lock
+# windows and 4 mjx.Data copies estimate 2.3 MB against the measured 1.55 MB (temporaries +
+# outputs): margin for backends that fuse less (GPU) and for scratch.
+METRIC_COPIES = 8
+WINDOW_COPIES = 2
 PHYSICS_COPIES = 4
 POLL_S = 2.0  # [s] how often process 0 looks for other processes' chunk files
 # Run-to-run deterministic GPU kernels (no atomics in scatter/reduce). Without it, the same
@@ -141,8 +145,9 @@ def record_bytes(n_legs: int, settings: ro.Settings, nq: int = 0) -> int:
 
 
 def metrics_bytes(n_legs: int, settings: ro.Settings) -> int:
-    """[bytes] metric temporaries of one trial (pair-phase arrays dominate)."""
-    return METRIC_COPIES * settings.n_records * n_legs**2 * 8
+    """[bytes] metric temporaries of one trial: phasor arrays and the lock test's window."""
+    window = metrics.window_records(settings.record_dt)
+    return 8 * (METRIC_COPIES * settings.n_records * n_legs + WINDOW_COPIES * window * n_legs**2)
 
 
 @functools.cache

@@ -25,7 +25,6 @@ Conventions
   trial without amputation).
 """
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -221,15 +220,54 @@ def gait_formed_time(
     Returns () [s]: the time of the first record of the first locked window, ``t[k - window +
     1]`` — when the locked stretch began (>= t_from). Re-adaptation time after an amputation is
     this minus the amputation time. ``+inf`` when never (also with fewer than 2 active legs).
-    Memory: O(T L^2) per trial (the windowed pair means); chunk large batches.
+    Memory: O(window L^2) per trial (``lock_flags``).
     """
-    n_t = theta.shape[0]
-    coh = windowed_phase_coherence(theta, window, amp >= min_amp)
-    pairs = _upper_pairs(active)
-    locked = jnp.all(jnp.where(pairs, jnp.abs(coh) >= threshold, True), axis=(1, 2))
-    spread = jnp.any(jnp.where(pairs, jnp.abs(jnp.angle(coh)) > min_spread, False), axis=(1, 2))
-    ok = locked & spread & jnp.any(pairs)
+    ok = lock_flags(
+        theta, amp >= min_amp, _upper_pairs(active)[None], window, threshold, min_spread
+    )[0]
+    return formed_time_from_flags(ok, t, t_from, window, hold_records, t_until)
 
+
+def lock_flags(
+    theta: jax.Array,
+    valid: jax.Array,
+    pairs: jax.Array,
+    window: int,
+    threshold: float = LOCK_THRESHOLD,
+    min_spread: float = MIN_SPREAD,
+) -> jax.Array:
+    """Per pair set and record: locked, not in phase, and at least one pair to judge.
+
+    theta: (T, L) [rad]; valid: (T, L) bool; pairs: (S, L, L) bool, S sets of pairs judged
+    together (e.g. all legs, and the legs left after an amputation); window: records (static).
+    Returns (S, T) bool: ``gait_formed_time``'s per-record condition for each set.
+
+    Same windowed means as ``windowed_phase_coherence`` (sum over the trailing window, divided
+    by ``window``), but one record at a time in a ``lax.scan`` that keeps only the last
+    ``window`` pair products: memory O(window L^2) per trial instead of O(T L^2) (for 20 legs x
+    30 s, 0.1 MB instead of 2.6 MB per (T, L, L) array, several of which were live at once).
+    """
+    z = _unit_phasors(theta, valid)  # (T, L)
+    n_legs = z.shape[1]
+
+    def step(buf, x):
+        k, zk = x
+        buf = buf.at[k % window].set(zk[:, None] * jnp.conj(zk)[None, :])
+        coh = jnp.sum(buf, axis=0) / window  # (L, L)
+        locked = jnp.all(jnp.where(pairs, jnp.abs(coh) >= threshold, True), axis=(1, 2))
+        spread = jnp.any(jnp.where(pairs, jnp.abs(jnp.angle(coh)) > min_spread, False), (1, 2))
+        return buf, locked & spread & jnp.any(pairs, axis=(1, 2))
+
+    buf = jnp.zeros((window, n_legs, n_legs), z.dtype)
+    _, ok = jax.lax.scan(step, buf, (jnp.arange(z.shape[0]), z))
+    return ok.T
+
+
+def formed_time_from_flags(
+    ok: jax.Array, t: jax.Array, t_from, window: int, hold_records: int, t_until=jnp.inf
+) -> jax.Array:
+    """``gait_formed_time`` from its per-record condition ``ok`` (T,) bool (``lock_flags``)."""
+    n_t = ok.shape[0]
     # held[k]: ok over records k .. k + hold - 1, from a cumulative count (c[k] = sum ok[:k]).
     count = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(ok.astype(jnp.int32))])
     k = jnp.arange(n_t)
@@ -513,11 +551,12 @@ def trial_metrics(
     cls_pre = classify_gait(*rel_pre, n_legs, all_legs)
     cls_end = classify_gait(*rel_end, n_legs, active_end)
 
-    formed = functools.partial(
-        gait_formed_time, window=win, hold_records=hold, min_spread=min_spread
-    )
-    gait_time = formed(theta, amp, t, all_legs, t[0], t_until=jnp.where(amputated, t_amp, jnp.inf))
-    regait = formed(theta, amp, t, active_after, t_amp)
+    # Both lock tests (all legs; legs left after the amputation) in one pass over the records.
+    pairs = jnp.stack([_upper_pairs(all_legs), _upper_pairs(active_after)])
+    ok = lock_flags(theta, valid, pairs, win, min_spread=min_spread)
+    t_until = jnp.where(amputated, t_amp, jnp.inf)
+    gait_time = formed_time_from_flags(ok[0], t, t[0], win, hold, t_until)
+    regait = formed_time_from_flags(ok[1], t, t_amp, win, hold)
     readapt = jnp.where(amputated, regait - t_amp, jnp.nan)
 
     yaw = record["yaw"]

@@ -47,6 +47,13 @@ class AmputationMode:
     NAMES = ("lift", "fix")
 
 
+JACOBIANS = {
+    "auto": mujoco.mjtJacobian.mjJAC_AUTO,
+    "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+    "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class Settings:
     """Static settings: changing one compiles a new program.
@@ -58,6 +65,9 @@ class Settings:
     record_qpos: also record the full ``qpos`` (for rendering videos).
     unroll: physics substeps per iteration of the compiled substep loop (``lax.scan``'s
       ``unroll``; 1 = a rolled loop). Changes speed and compile time, not the result.
+    jacobian: "auto", "dense" or "sparse": MuJoCo's ``opt.jacobian``, which MJX reads as the
+      mass-matrix layout (auto: sparse from nv >= 60, i.e. the 20-legged robot, else dense).
+      Changes speed and round-off, not the equations.
     """
 
     seconds: float = 30.0
@@ -67,8 +77,13 @@ class Settings:
     ls_iterations: int = 6
     record_qpos: bool = False
     unroll: int = 1
+    jacobian: str = "auto"
 
     def __post_init__(self):
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(
+                f"jacobian must be one of {', '.join(JACOBIANS)}, got {self.jacobian!r}"
+            )
         if not (self.seconds > 0 and math.isfinite(self.seconds)):
             raise ValueError(f"seconds must be a positive number, got {self.seconds!r}")
         for name in ("substeps", "record_every", "solver_iterations", "ls_iterations", "unroll"):
@@ -177,6 +192,7 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     m.opt.timestep = settings.timestep
     m.opt.iterations = settings.solver_iterations
     m.opt.ls_iterations = settings.ls_iterations
+    m.opt.jacobian = JACOBIANS[settings.jacobian]
     return m
 
 

@@ -113,6 +113,29 @@ def test_locking_index_matches_numpy_loop():
     np.testing.assert_allclose(got, ref, atol=2e-5, err_msg="locking index")
 
 
+def test_lock_flags_match_the_full_windowed_coherence():
+    """The scan (window buffer) gives the (T, L, L) cumulative-sum version's flags."""
+    rng = np.random.default_rng(1)
+    n_t, n_legs = 300, 6
+    # Legs that drift into and out of lock: phase increments shared plus a slow per-leg walk.
+    common = np.cumsum(np.full(n_t, OMEGA * DT))[:, None]
+    theta = common + np.cumsum(rng.normal(0, 0.05, (n_t, n_legs)), axis=0)
+    theta[:, 3:] += np.array([0.4, 1.5, 2.5])  # some pairs out of phase (spread)
+    valid = rng.random((n_t, n_legs)) > 0.02
+    active = np.ones(n_legs, bool)
+    after = active.copy()
+    after[[1, 4]] = False
+    pairs = jnp.stack([M._upper_pairs(jnp.asarray(a)) for a in (active, after)])
+    th, va = jnp.asarray(theta, jnp.float32), jnp.asarray(valid)
+    got = np.asarray(M.lock_flags(th, va, pairs, WIN))
+    coh = M.windowed_phase_coherence(th, WIN, va)
+    for s, p in enumerate(pairs):
+        locked = jnp.all(jnp.where(p, jnp.abs(coh) >= M.LOCK_THRESHOLD, True), axis=(1, 2))
+        spread = jnp.any(jnp.where(p, jnp.abs(jnp.angle(coh)) > M.MIN_SPREAD, False), (1, 2))
+        np.testing.assert_array_equal(got[s], np.asarray(locked & spread))
+    assert 0 < got.mean() < 1  # both outcomes occur: the comparison is not vacuous
+
+
 def test_relative_phase_sign_convention():
     # Leg 1 lags leg 0 by 1 rad: theta_0 - theta_1 = 1 -> angle[0, 1] = +1.
     t = times(5.0)
