@@ -228,6 +228,11 @@ STAGES = ("closed-loop", "physics", "study")
 # would cost less per step than a walking one).
 OPEN_LOOP_AMPLITUDE = 0.3
 OPEN_LOOP_HZ = 1.4
+# [rad] std of the random initial joint offsets of the "physics" stage (the study's joint
+# jitter). The trials must differ: a vmapped computation that does not depend on the batched
+# input is not batched at all, and identical trials timed batch 1 instead of batch B (the
+# first version of this stage did that and "ran" 8x faster than the closed loop on CPU).
+OPEN_LOOP_JITTER = 0.02
 SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(rl.Settings))
 
 
@@ -305,16 +310,20 @@ def physics_rollout(robot, settings: rl.Settings):
 
     The same model, substeps and tick loop as :func:`mjx_legs.rollout.make_rollout`, driven by
     an open-loop command (OPEN_LOOP_AMPLITUDE at OPEN_LOOP_HZ) instead of the controllers;
-    ``params`` and ``key`` are taken only to share the closed loop's call signature.
+    ``key`` draws the initial joint offsets (OPEN_LOOP_JITTER); ``params`` is not read.
     """
     mx = mjx.put_model(rl.physics_model(robot, settings), device=jax.local_devices()[0])
     act = jnp.asarray(robot.leg_actuators).reshape(-1)
     stand = jnp.asarray(robot.stand_qpos, jnp.float32)[jnp.asarray(robot.leg_qpos_adr)]
     stand = stand.reshape(-1)
 
+    qadr = jnp.asarray(robot.leg_qpos_adr)
+
     def run(params, key):
-        del params, key
-        data = mjx.forward(mx, mjx.make_data(mx).replace(qpos=jnp.asarray(robot.stand_qpos)))
+        del params
+        qpos = jnp.asarray(robot.stand_qpos, jnp.float32)
+        qpos = qpos.at[qadr].add(OPEN_LOOP_JITTER * jax.random.normal(key, qadr.shape))
+        data = mjx.forward(mx, mjx.make_data(mx).replace(qpos=qpos))
 
         def tick(data, k):
             phase = 2 * jnp.pi * OPEN_LOOP_HZ * k * settings.control_dt
