@@ -1,7 +1,7 @@
 """Wall time of the full paper study, cold and with a warm compilation cache.
 
     python -m benchmarks.paper_wall --out results/paper_wall                 # 4 robots x 700
-    python -m benchmarks.paper_wall --out DIR --robots 6 --seconds 2         # a small check
+    python -m benchmarks.paper_wall --out DIR --robots 4 --seconds 1 --tile 2  # a CPU check
     python -m benchmarks.paper_wall --out DIR --baselines                    # then the baselines
 
 "The paper study" is SPEC §3's intact (200 trials) and amputation (500 trials) studies on the
@@ -70,12 +70,13 @@ def identical_results(a: pathlib.Path, b: pathlib.Path) -> dict[str, bool]:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper_wall"))
-    ap.add_argument("--robots", help="leg counts (default: the paper preset's 4,6,8,20)")
+    ap.add_argument("--preset", default="paper", help="study preset (quick: the CPU-sized one)")
+    ap.add_argument("--robots", help="leg counts (default: the preset's; paper: 4,6,8,20)")
     ap.add_argument("--seconds", type=float, help="simulated time per trial (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, every robot")
     ap.add_argument("--baselines", action="store_true", help="then run the baselines study")
     args = ap.parse_args(argv)
-    extra = []
+    extra = ["--preset", args.preset]
     for flag, value in (("--robots", args.robots), ("--seconds", args.seconds)):
         if value is not None:
             extra += [flag, str(value)]

@@ -238,3 +238,21 @@ def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
     with contextlib.redirect_stdout(io.StringIO()):
         bench.run_benchmark(bench.parse_args(argv.split()))
     assert tried == [1, 2, 4]
+
+
+@pytest.mark.slow
+def test_paper_wall_times_cold_and_warm_runs(tmp_path):
+    """benchmarks.paper_wall end to end, CI-sized: two fresh processes, one shared cache."""
+    from benchmarks import paper_wall
+
+    argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", str(LEGS)]
+    argv += ["--seconds", str(SECONDS), "--tile", "2"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        result = paper_wall.main(argv)
+    saved = json.loads((tmp_path / "paper_wall.json").read_text())
+    assert saved["cold"]["wall_s"] > 0 and saved["warm"]["wall_s"] > 0
+    assert list(saved["cold"]["timing"]["kinds"]) == ["intact", "amputation"]
+    # The cold run filled the persistent cache; the warm run's results are the same bits.
+    assert saved["cold"]["cache_files"] > 0
+    assert saved["identical"] == {"amputation-legs4.nc": True, "intact-legs4.nc": True}
+    assert result["identical"] == saved["identical"]
