@@ -720,11 +720,11 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     gpu = env["platform"] != "cpu"
     max_batch = args.max_batch or DEFAULT_MAX_BATCH["gpu" if gpu else "cpu"]
     plan = batch_plan(args.batches, robots, max_batch, args.batch_factor)
-    variants: list[Variant] = list(getattr(args, "variant", []) or [])
-    vplan = variant_plan(getattr(args, "variant_batches", None), plan) if variants else {}
-    base_opts = base_options(env["platform"], not getattr(args, "no_deterministic", False))
+    variants: list[Variant] = list(args.variant)
+    vplan = variant_plan(args.variant_batches, plan) if variants else {}
+    base_opts = base_options(env["platform"], not args.no_deterministic)
     env["base_options"] = dict(base_opts)
-    env["compile_workers"] = getattr(args, "compile_workers", 1)
+    env["compile_workers"] = args.compile_workers
     cores = cpu_peer.host_cores()
     threads = sorted({cores if t == "all" else int(t) for t in args.peer_threads.split(",")})
     result = dict(
@@ -740,12 +740,8 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     _print_header(env, settings, plan)
     out = pathlib.Path(args.out)
 
-    fits = (
-        variant_plan(getattr(args, "fit", None), {n: [0] for n in robots})
-        if getattr(args, "fit", None)
-        else {}
-    )
-    fit_settings = dataclasses.replace(settings, seconds=getattr(args, "fit_seconds", 30.0))
+    fits = variant_plan(args.fit, {n: [0] for n in robots}) if args.fit else {}  # {legs: batch}
+    fit_settings = dataclasses.replace(settings, seconds=args.fit_seconds)
 
     def fit_job(n_legs, batch):
         return (n_legs, fit_settings, batch, None, base_opts, "study")

@@ -18,7 +18,6 @@ Prints each kind's wall time and summary table, and writes ``<out>/paper-timing.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import pathlib
 import sys
@@ -58,24 +57,13 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
         raise st.StudyError("--kinds: intact must run before baselines")
     if args.tile is not None and args.tile < 1:
         raise st.StudyError(f"--tile = {args.tile}: a whole number >= 1")
-    out = []
-    for k in kinds:
-        s = st.preset(args.preset, k)
-        top = {}
-        if args.robots:
-            top["robots"] = st._parse_robots(args.robots)
-        if args.seconds is not None:
-            top["seconds"] = args.seconds
-        if args.save_series is not None:
-            top["save_series"] = args.save_series
-        s = dataclasses.replace(s, **top)
-        if k == "amputation" and args.seconds is not None and args.seconds <= 15.0:
-            # keep the amputation mid-trial, as the amputation sweep does
-            half = args.seconds / 2
-            groups = tuple(dataclasses.replace(g, amputation_time=half) for g in s.groups)
-            s = dataclasses.replace(s, groups=groups)
-        out.append(st.validate(s, "command line"))
-    return out
+    # Each kind as its own sweep script would build it from these options (st.from_args).
+    sweep_args = argparse.Namespace(
+        spec=None, preset=args.preset, robots=args.robots, trials=None, seconds=args.seconds,
+        seed=None, name=None, save_series=args.save_series, amputation=None, max_legs=None,
+        amputation_time=None, amputation_mode=None,
+    )  # fmt: skip
+    return [st.from_args(k, sweep_args) for k in kinds]
 
 
 def shared_tiles(plan: list[st.Study], tile: int | None) -> dict[int, int]:
