@@ -115,7 +115,7 @@ MIN_TILE = 2
 MAX_TILE = {"cpu": 16, "gpu": 8192}
 DEFAULT_MAX_TILE = 1024  # other platforms: unmeasured, a middle ground between the two
 # [bytes] per CPU device: small next to any workstation's RAM; with MAX_TILE["cpu"] = 16 it
-# only binds for very long horizons (a 20-legged, 30 s trial needs about 11 MB).
+# only binds for very long horizons (a 20-legged, 30 s trial needs about 2.3 MB).
 CPU_MEMORY_BUDGET = 2 * 2**30
 GPU_MEMORY_FRACTION = 0.5  # of the allocator's limit per device: XLA needs room for scratch
 # Working-set multipliers. XLA's memory_analysis() of the compiled CPU program, 20 legs x 30 s,
@@ -545,11 +545,10 @@ def run_study(
     st.check_resolved(study)
     if placement not in PLACEMENTS:
         raise st.StudyError(f"placement = {placement!r}: one of {', '.join(PLACEMENTS)}")
-    tiles = tile if isinstance(tile, Mapping) else {}
-    for name, v in (("chunk_size", chunk_size), ("memory_budget", memory_budget)):
+    tiles = {f"tile[{n}]": v for n, v in tile.items()} if isinstance(tile, Mapping) else {}
+    options = {"chunk_size": chunk_size, "memory_budget": memory_budget}
+    for name, v in (options | (tiles or {"tile": tile})).items():
         _check_option(name, v)
-    for n, v in tiles.items() or [(None, tile)]:
-        _check_option("tile" if n is None else f"tile[{n}]", v)
     tables = {n: st.expand(study, n) for n in study.robots}  # host-side, before any compile
     deterministic = deterministic and request_deterministic_gpu()
     run = _Run(

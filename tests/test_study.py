@@ -172,6 +172,11 @@ def test_bad_engine_options_fail_before_compiling(option, value, no_compile, tmp
         engine.run_study(small_study(), tmp_path, placement="mesh")
 
 
+def test_bad_per_robot_tile_fails_before_compiling(no_compile, tmp_path):
+    with pytest.raises(st.StudyError, match=r"tile\[4\] = 0"):
+        engine.run_study(small_study(), tmp_path, tile={4: 0})
+
+
 def test_unreadable_and_malformed_files(tmp_path):
     with pytest.raises(st.StudyError, match="cannot read"):
         st.load(tmp_path / "missing.toml")
