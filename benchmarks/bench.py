@@ -49,6 +49,7 @@ import platform
 import resource
 import statistics
 import sys
+import threading
 import time
 
 if __package__ in (None, ""):  # run as a script: python benchmarks/bench.py
@@ -355,7 +356,7 @@ def compile_rollout(
 
     precision: matmul precision while tracing; options: XLA compile options (name, value);
     stage: "closed-loop", or "physics" (:func:`physics_rollout`). Thread-safe for distinct
-    arguments: XLA compiles without the GIL, so ``precompile`` runs several at once.
+    arguments: XLA compiles without the GIL, so ``compile_ahead`` runs several at once.
     """
     robot = load_robot(n_legs)
     if stage == "study":
@@ -395,25 +396,31 @@ def fit_row(n_legs: int, batch: int, settings: rl.Settings, options=()) -> dict:
     return row
 
 
-def precompile(jobs: list[tuple], workers: int) -> float:
-    """Compile every ``compile_rollout(*job)`` on ``workers`` threads; returns the wall [s].
+def compile_ahead(jobs: list[tuple], workers: int, on_done=None) -> dict:
+    """Start compiling every ``compile_rollout(*job)`` on ``workers`` threads, in ``jobs``
+    order; returns {job: future}, and calls ``on_done(job, Compiled or exception)`` from the
+    compiling thread as each one finishes.
 
-    Tracing holds the GIL, so lowerings still take turns; XLA compilations overlap. Each row's
-    ``compile_s`` is then measured while others compile (cache events are counted globally,
-    so per-row cache hits are only exact with one worker). Failures are left for the row.
+    Rows wait only for their own program, so timing starts as soon as the first program is
+    ready and a run cut short still reports every program that compiled. Tracing holds the
+    GIL, so lowerings take turns; XLA compilations overlap. Each row's ``compile_s`` is
+    measured while others compile (cache events are counted globally, so per-row cache hits
+    are only exact with one worker). Failures are left for the row.
     """
-    t0 = time.perf_counter()
 
     def one(job):
         try:
-            compile_rollout(*job)
+            c = compile_rollout(*job)
         except Exception as e:  # the row reports it (out of memory) or raises it again
-            return e
-        return None
+            c = e
+        if on_done:
+            on_done(job, c)
+        return c
 
-    with concurrent.futures.ThreadPoolExecutor(max(1, workers)) as pool:
-        list(pool.map(one, dict.fromkeys(jobs)))
-    return time.perf_counter() - t0
+    pool = concurrent.futures.ThreadPoolExecutor(max(1, workers), thread_name_prefix="compile")
+    futures = {job: pool.submit(one, job) for job in dict.fromkeys(jobs)}
+    pool.shutdown(wait=False)  # the threads finish their queue; nothing new is submitted
+    return futures
 
 
 def _compiled_keys() -> set[tuple]:
@@ -466,7 +473,7 @@ def bench_mjx(
     variant: str = "base",
     stage: str = "closed-loop",
 ) -> dict:
-    """One MJX row: compile (or take the precompiled program), then time ``batch`` trials."""
+    """One MJX row: compile (or take the program compiled ahead), then time ``batch`` trials."""
     row: dict = dict(engine="mjx", variant=variant, legs=n_legs, batch=batch, status="ok")
     try:
         c = compile_rollout(n_legs, settings, batch, precision, options, stage)
@@ -665,7 +672,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--compile-workers",
         type=int,
         default=1,
-        help="compile every program first on this many threads (1: compile row by row)",
+        help="compile every program ahead on this many threads, rows timed as their program "
+        "is ready (1: compile row by row)",
+    )
+    ap.add_argument(
+        "--compile-first",
+        action="store_true",
+        help="with --compile-workers: wait until every program has compiled before timing",
     )
     ap.add_argument(
         "--no-deterministic",
@@ -749,16 +762,45 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     def job(n_legs, batch, v: Variant = BASE):
         return (n_legs, v.apply(settings), batch, v.precision, base_opts + v.options, v.stage)
 
+    lock = threading.Lock()  # compile threads and the main thread both write the files
+
+    def save():
+        with lock:
+            _write(out, result)
+
+    futures: dict = {}
     if env["compile_workers"] > 1:
-        jobs = [job(n, b) for n in robots for b in plan[n]]
-        jobs += [job(n, vplan[n], v) for v in variants for n in robots if n in vplan]
+        labels = {job(n, b): ("base", n, b) for n in robots for b in plan[n]}
+        for v in variants:
+            labels |= {job(n, vplan[n], v): (v.name, n, vplan[n]) for n in robots if n in vplan}
         if args.peer and not args.no_check:
-            jobs += [job(n, 1) for n in robots]
-        jobs += [fit_job(n, b) for n, b in fits.items()]
-        wall = precompile(jobs, env["compile_workers"])
-        result["precompile_s"] = wall
-        print(f"compiled {len(set(jobs))} programs on {env['compile_workers']} threads "
-              f"in {wall:.0f} s")  # fmt: skip
+            labels |= {job(n, 1): ("base", n, 1) for n in robots}
+        labels |= {fit_job(n, b): ("fit", n, b) for n, b in fits.items()}
+        result["compiled"] = []
+
+        def compiled(j, c):
+            name, n, b = labels[j]
+            entry = dict(program=name, legs=n, batch=b, done_at_s=time.perf_counter() - t_start)
+            if isinstance(c, Exception):
+                entry.update(error=str(c).splitlines()[0][:200])
+            else:
+                entry.update(lower_s=c.lower_s, compile_s=c.compile_s, program_mb=c.program_mb)
+            with lock:
+                result["compiled"].append(entry)
+            print(f"  compiled {name} {n} legs x {b} in {entry.get('compile_s', 0):.0f} s "
+                  f"(at {entry['done_at_s']:.0f} s)")  # fmt: skip
+            save()
+
+        futures = compile_ahead(list(labels), env["compile_workers"], compiled)
+        if args.compile_first:
+            concurrent.futures.wait(futures.values())
+
+    def all_compiled() -> None:
+        if futures and "precompile_s" not in result:
+            concurrent.futures.wait(futures.values())
+            result["precompile_s"] = max(e["done_at_s"] for e in result["compiled"])
+            print(f"compiled {len(futures)} programs on {env['compile_workers']} threads "
+                  f"in {result['precompile_s']:.0f} s")  # fmt: skip
 
     def over_budget() -> bool:
         return bool(args.budget_s) and time.perf_counter() - t_start > args.budget_s
@@ -767,15 +809,20 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         if over_budget():
             return dict(engine="mjx", variant=v.name, legs=n_legs, batch=batch,
                         status="skipped (budget)")  # fmt: skip
-        _, s, b, precision, options, stage = job(n_legs, batch, v)
+        j = job(n_legs, batch, v)
+        if j in futures:
+            futures[j].result()  # its program, compiled ahead (an error is the row's own)
+        _, s, b, precision, options, stage = j
         return bench_mjx(n_legs, s, b, args.min_time, precision, options, v.name, stage)
 
+    # MJX rows first (each as soon as its program is ready), then the peer and the agreement
+    # check once nothing compiles any more: the peer uses every core of the host.
     for n_legs in robots:
         for batch in plan[n_legs]:
             row = mjx_row(n_legs, batch)
             result["mjx"].append(row)
             _print_row(row)
-            _write(out, result)
+            save()
             if row["status"] == "oom":
                 break  # larger batches will not fit either
         for v in variants:
@@ -783,23 +830,25 @@ def run_benchmark(args: argparse.Namespace) -> dict:
                 row = mjx_row(n_legs, vplan[n_legs], v)
                 result["mjx"].append(row)
                 _print_row(row)
-                _write(out, result)
-        if args.peer:
-            for th in threads:
-                trials = th * args.peer_trials_per_thread
-                row = bench_peer(n_legs, settings, th, trials, args.min_time)
-                result["peer"].append(row)
-                _print_row(row)
-            result["ratio"].append(_ratio(n_legs, result))
-            if args.no_check:
-                pass
-            elif over_budget() and job(n_legs, 1) not in _compiled_keys():
-                print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
-            else:
-                for row in agreement(n_legs, settings, options=base_opts):
-                    result["agreement"].append(row)
-                    _print_agreement(row)
-            _write(out, result)
+                save()
+    all_compiled()
+    save()
+    for n_legs in robots if args.peer else ():
+        for th in threads:
+            trials = th * args.peer_trials_per_thread
+            row = bench_peer(n_legs, settings, th, trials, args.min_time)
+            result["peer"].append(row)
+            _print_row(row)
+        result["ratio"].append(_ratio(n_legs, result))
+        if args.no_check:
+            pass
+        elif over_budget() and job(n_legs, 1) not in _compiled_keys():
+            print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
+        else:
+            for row in agreement(n_legs, settings, options=base_opts):
+                result["agreement"].append(row)
+                _print_agreement(row)
+        save()
     for n_legs, batch in fits.items():
         row = fit_row(n_legs, batch, fit_settings, base_opts)
         result.setdefault("fit", []).append(row)

@@ -590,6 +590,10 @@ class _Run:
     wait_timeout: float | None
     # {n_legs: Future of compile()}: set by run_study, which starts every robot's compilation.
     pending: dict = dataclasses.field(default_factory=dict)
+    # {n_legs: {"compile_wait_s", "run_s", "chunks_run"}} of this process: the seconds its
+    # turn waited for the program (less than the compile time when it compiled ahead) and ran
+    # chunks. Written to the results file's attributes, so wall times stay with the results.
+    timing: dict = dataclasses.field(default_factory=dict)
 
     def _state(self, table: st.TrialTable):
         """(robot, plan, run key, results path, chunk dir, chunks this process must run)."""
@@ -650,7 +654,8 @@ class _Run:
             pending = self.pending.get(robot.n_legs)
             exe = pending.result() if pending is not None else None
             exe = exe or self._executables(robot, plan, table)
-            bar.set_postfix_str(f"compiled (waited {time.perf_counter() - t0:.0f} s)")
+            waited = time.perf_counter() - t0
+            bar.set_postfix_str(f"compiled (waited {waited:.0f} s)")
             done, t0 = 0, time.perf_counter()
             for c in todo:
                 index = plan.chunk(c)
@@ -662,6 +667,9 @@ class _Run:
                 bar.set_postfix_str(f"{done / (time.perf_counter() - t0):.2f} trials/s")
                 if self.on_chunk is not None:
                     self.on_chunk(robot.n_legs, c)
+        self.timing[robot.n_legs] = dict(
+            compile_wait_s=waited, run_s=time.perf_counter() - t0, chunks_run=len(todo)
+        )
 
     def assemble(self, robot, table, plan, key, cdir, final) -> None:
         """Wait for every chunk file, then write the results file (process 0)."""
@@ -671,6 +679,9 @@ class _Run:
         results = store.concat_chunks([store.read_chunk(p) for p in paths])
         times = study.settings().record_times()[:: study.series_every]
         attrs = metadata(study, robot, plan, self.devices, key, self.placement, self.deterministic)
+        t = self.timing.get(robot.n_legs)  # absent when every chunk was on disk already
+        if t:  # this process's share: a resumed run reports only the chunks it ran
+            attrs |= t | {"wall_s": t["compile_wait_s"] + t["run_s"]}
         store.write_dataset(
             store.build_dataset(table, results, robot.leg_names, times, attrs), final
         )

@@ -755,6 +755,15 @@ def draw(name: str, results: Results) -> plt.Figure | None:
         return None
 
 
+def _wall_text(attrs: Mapping, wall) -> str:
+    if wall is None:
+        return "not recorded"
+    if "run_s" in attrs:  # written by the engine (this process's share of a resumed run)
+        return (f"{float(wall):.0f} s (compile wait {float(attrs['compile_wait_s']):.0f} s, "
+                f"run {float(attrs['run_s']):.0f} s)")  # fmt: skip
+    return f"{float(wall):.0f} s"
+
+
 def run_metadata(found: Found) -> list[dict]:
     """One row per results file used: study, robot, trials, device, versions, wall time."""
     rows = []
@@ -779,7 +788,7 @@ def run_metadata(found: Found) -> list[dict]:
                     "seconds": seconds,
                     "device": f"{a.get('device_kind', '?')} ({a.get('platform', '?')}) x "
                     f"{a.get('n_devices', '?')}, {a.get('n_processes', 1)} process(es)",
-                    "wall": f"{float(wall):.0f} s" if wall is not None else "not recorded",
+                    "wall": _wall_text(a, wall),
                     "tile": a.get("tile", ""),
                     "git_commit": a.get("git_commit", ""),
                     "versions": f"jax {a.get('jax_version', '?')}, mujoco-mjx "

@@ -70,6 +70,11 @@ def test_harness_runs_end_to_end(smoke):
     for r in mjx[2:]:
         assert r["sim_vs_base"] > 0 and r["compile_vs_base"] > 0 and "speedup_vs_b1" not in r
     assert saved["precompile_s"] > 0 and saved["env"]["compile_workers"] == 2
+    # Compiled ahead: every program is logged as it finishes, so a run cut short keeps them.
+    logged = sorted((e["program"], e["batch"]) for e in saved["compiled"])
+    assert logged == [("base", 1), ("base", 2), ("fit", 2), ("phys", 2), ("u2", 2)]
+    assert all(e["compile_s"] > 0 and e["done_at_s"] > 0 for e in saved["compiled"])
+    assert saved["precompile_s"] == max(e["done_at_s"] for e in saved["compiled"])
     [fit] = saved["fit"]
     assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
     assert fit["compile_s"] > 0

@@ -108,6 +108,9 @@ def test_small_study_end_to_end(reference):
     assert a["model_hash"] == robots.load_robot(4).model_hash and a["platform"] == "cpu"
     for key in ("git_commit", "jax_version", "mujoco_version", "device_kind", "run_key"):
         assert a[key], key
+    # this run's wall time: waiting for the program, then every chunk
+    assert a["chunks_run"] == N // TILE and a["run_s"] > 0 and a["compile_wait_s"] >= 0
+    assert a["wall_s"] == pytest.approx(a["compile_wait_s"] + a["run_s"])
 
 
 def test_chunk_size_invariance(reference, tmp_path):
@@ -142,6 +145,7 @@ def test_resume_after_interruption(reference, tmp_path):
     path = run(tmp_path, on_chunk=lambda n, c: ran.append(c))
     assert ran == [2]  # finished chunks were skipped
     assert_same_results(store.load(path), reference)
+    assert store.load(path).attrs["chunks_run"] == 1  # the resumed process's share
     assert not store.chunk_dir(tmp_path, "e2e", 4).exists()
 
 

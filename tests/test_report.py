@@ -509,3 +509,10 @@ def test_sensitivity_write_spec_round_trips(tmp_path):
     back = st.load(path)
     assert back == sensitivity.sensitivity_study("quick", seconds=12.0)
     assert {g.amputation_time for g in back.groups if g.amputates} == {6.0}
+
+
+def test_run_table_shows_the_engine_wall_time():
+    assert report._wall_text({}, None) == "not recorded"
+    assert report._wall_text({}, 12.4) == "12 s"
+    engine_attrs = {"compile_wait_s": 80.2, "run_s": 19.6, "wall_s": 99.8}
+    assert report._wall_text(engine_attrs, 99.8) == "100 s (compile wait 80 s, run 20 s)"
