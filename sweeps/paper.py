@@ -93,22 +93,28 @@ def main(argv=None) -> int:
     engine.request_deterministic_gpu()  # before the first device is touched (choose_tile)
     tiles = shared_tiles(plan, args.tile)
     print("tiles: " + ", ".join(f"{n} legs {t}" for n, t in tiles.items()), flush=True)
-    timing = dict(device=jax.local_devices()[0].device_kind, tiles=tiles, kinds={})
+    timing = dict(device=jax.local_devices()[0].device_kind, tiles=tiles, kinds={}, total_s=0.0)
     t_start = time.perf_counter()
     for s in plan:
         t0 = time.perf_counter()
         if s.name == "baselines":
             s = st.with_fixed_alpha(s, engine.fixed_alpha_reference(s, args.out, args.out))
-        paths = engine.run_study(s, args.out, tile=tiles, progress=not args.no_progress)
+
+        def chunk_done(n_legs, chunk, kind=s.name):  # a timeline that survives a killed run
+            at = time.perf_counter() - t_start
+            print(f"  {kind} {n_legs} legs: chunk {chunk} written at {at:.1f} s", flush=True)
+
+        paths = engine.run_study(s, args.out, tile=tiles, progress=not args.no_progress,
+                                 on_chunk=chunk_done)  # fmt: skip
         wall = time.perf_counter() - t0
         trials = {n: len(st.expand(s, n)) for n in s.robots}
         timing["kinds"][s.name] = dict(wall_s=wall, trials=trials)
+        timing["total_s"] = time.perf_counter() - t_start
         print(f"\n{s.name}: {sum(trials.values())} trials in {wall:.1f} s")
         print(summary.format_table(summary.summarize_files(paths)), flush=True)
-    timing["total_s"] = time.perf_counter() - t_start
+        args.out.mkdir(parents=True, exist_ok=True)  # after every kind: a cut run keeps it
+        (args.out / "paper-timing.json").write_text(json.dumps(timing, indent=1))
     print(f"\npaper study ({', '.join(timing['kinds'])}): {timing['total_s']:.1f} s in all")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "paper-timing.json").write_text(json.dumps(timing, indent=1))
     return 0
 
 
