@@ -796,7 +796,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
             concurrent.futures.wait(futures.values())
 
     def all_compiled() -> None:
-        if futures and "precompile_s" not in result:
+        if futures:
             concurrent.futures.wait(futures.values())
             result["precompile_s"] = max(e["done_at_s"] for e in result["compiled"])
             print(f"compiled {len(futures)} programs on {env['compile_workers']} threads "
