@@ -747,7 +747,7 @@ def from_args(kind: str, args: argparse.Namespace) -> Study:
     study = load(args.spec) if args.spec else preset(args.preset, kind)
     top = {}
     if args.robots:
-        top["robots"] = parse_robots(args.robots)
+        top["robots"] = _parse_robots(args.robots)
     for opt, field in (("seconds", "seconds"), ("seed", "seed"), ("name", "name")):
         if getattr(args, opt) is not None:
             top[field] = getattr(args, opt)
@@ -761,7 +761,7 @@ def from_args(kind: str, args: argparse.Namespace) -> Study:
     return validate(study, "command line" if not args.spec else str(args.spec))
 
 
-def parse_robots(text: str) -> tuple[int, ...]:
+def _parse_robots(text: str) -> tuple[int, ...]:
     """Leg counts from ``"4,6,8,20"`` (checked later by ``validate``); StudyError if not ints."""
     try:
         return tuple(int(x) for x in text.split(",") if x.strip())
