@@ -86,6 +86,10 @@ PEER_TRIALS_PER_THREAD = 8
 # Peer runs are repeated like MJX calls (until --min-time), but one takes only tens of ms at
 # the default horizon, so the cap is higher.
 PEER_MAX_REPS = 100
+# Runs per row of the process-pool peer (median reported): its workers start once per row, so
+# it cannot repeat until --min-time like the thread pool without timing the start-up.
+PEER_PROCESS_REPS = 5
+PEER_WORKERS = ("threads", "processes")
 # Agreement check: compare MJX and the peer over the first CHECK_TICKS controller ticks
 # (10 ticks = 0.37 s = 80 physics steps). Later, float32 round-off (MJX) against float64 (C)
 # is amplified at contact events and the trajectories part, as any two chaotic runs would.
@@ -519,16 +523,27 @@ def bench_mjx(
 
 
 def bench_peer(
-    n_legs: int, settings: rl.Settings, threads: int, trials: int, min_s: float = MIN_TIMED_S
+    n_legs: int,
+    settings: rl.Settings,
+    threads: int,
+    trials: int,
+    min_s: float = MIN_TIMED_S,
+    workers: str = "threads",
 ) -> dict:
-    """One peer row: ``trials`` trials on the C engine over ``threads`` threads.
+    """One peer row: ``trials`` trials on the C engine over ``threads`` workers.
 
-    The run is repeated until ``min_s`` of wall time is timed (at most PEER_MAX_REPS runs; a
-    peer run of a short horizon takes only tens of ms); the median run is reported.
+    ``workers="threads"``: a thread pool in this process (:func:`cpu_peer.run_peer`), the run
+    repeated until ``min_s`` of wall time is timed (at most PEER_MAX_REPS runs; a peer run of a
+    short horizon takes only tens of ms). ``"processes"``: one process per worker
+    (:func:`cpu_peer.run_peer_processes`), PEER_PROCESS_REPS runs. The median run is reported.
     """
     robot = load_robot(n_legs)
     params = rl.default_params(robot)
     runs: list[cpu_peer.PeerResult] = []
+    if workers == "processes":
+        runs = cpu_peer.run_peer_processes(
+            n_legs, settings, params, range(trials), threads, PEER_PROCESS_REPS
+        )
     while not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS):
         runs.append(cpu_peer.run_peer(robot, settings, params, range(trials), threads))
     r = sorted(runs, key=lambda r: r.wall_s)[len(runs) // 2]
@@ -538,6 +553,7 @@ def bench_peer(
         legs=n_legs,
         batch=trials,
         threads=r.n_threads,
+        workers=workers,
         status="ok",
         wall_s=r.wall_s,
         reps=len(runs),
@@ -638,12 +654,23 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--record-every", type=int, default=d.record_every)
     ap.add_argument("--min-time", type=float, default=MIN_TIMED_S, help="timed s per row")
     ap.add_argument("--peer", action="store_true", help="also run the C-engine peer")
-    ap.add_argument("--peer-threads", default="1,all", help="thread counts, 'all' = host cores")
+    ap.add_argument("--peer-threads", default="1,all", help="worker counts, 'all' = host cores")
+    ap.add_argument(
+        "--peer-workers",
+        default=",".join(PEER_WORKERS),
+        help="peer worker kinds: threads (one process, shares the GIL), processes (one each); "
+        "1 worker runs as threads only",
+    )
     ap.add_argument(
         "--peer-trials-per-thread", type=int, default=PEER_TRIALS_PER_THREAD, help="peer batch"
     )
     ap.add_argument("--no-check", action="store_true", help="skip the peer/MJX agreement check")
-    ap.add_argument("--budget-s", type=float, help="skip MJX rows that start after this wall s")
+    ap.add_argument(
+        "--budget-s",
+        type=float,
+        help="after this wall s, skip MJX rows whose program is not compiled yet (a compiled "
+        "row costs only its timing, so it still runs)",
+    )
     ap.add_argument("--cache", help="persistent compilation cache directory (off by default)")
     ap.add_argument(
         "--matmul-precision",
@@ -688,7 +715,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--out", default="results/bench.json", help="JSON path (CSV and Markdown tables beside it)"
     )
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    bad = sorted(set(args.peer_workers.split(",")) - set(PEER_WORKERS))
+    if bad:
+        ap.error(f"--peer-workers {args.peer_workers!r}: {bad} not among {list(PEER_WORKERS)}")
+    return args
 
 
 def settings_of(args: argparse.Namespace) -> rl.Settings:
@@ -740,6 +771,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     env["compile_workers"] = args.compile_workers
     cores = cpu_peer.host_cores()
     threads = sorted({cores if t == "all" else int(t) for t in args.peer_threads.split(",")})
+    kinds = args.peer_workers.split(",")
     result = dict(
         env=env,
         settings=dataclasses.asdict(settings) | dict(n_ticks=settings.n_ticks),
@@ -806,10 +838,10 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         return bool(args.budget_s) and time.perf_counter() - t_start > args.budget_s
 
     def mjx_row(n_legs, batch, v: Variant = BASE) -> dict:
-        if over_budget():
+        j = job(n_legs, batch, v)
+        if over_budget() and not (j in futures and futures[j].done()):
             return dict(engine="mjx", variant=v.name, legs=n_legs, batch=batch,
                         status="skipped (budget)")  # fmt: skip
-        j = job(n_legs, batch, v)
         if j in futures:
             futures[j].result()  # its program, compiled ahead (an error is the row's own)
         _, s, b, precision, options, stage = j
@@ -836,9 +868,10 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     for n_legs in robots if args.peer else ():
         for th in threads:
             trials = th * args.peer_trials_per_thread
-            row = bench_peer(n_legs, settings, th, trials, args.min_time)
-            result["peer"].append(row)
-            _print_row(row)
+            for kind in kinds if th > 1 else ["threads"]:
+                row = bench_peer(n_legs, settings, th, trials, args.min_time, kind)
+                result["peer"].append(row)
+                _print_row(row)
         result["ratio"].append(_ratio(n_legs, result))
         if args.no_check:
             pass
@@ -861,7 +894,8 @@ def run_benchmark(args: argparse.Namespace) -> dict:
 
 
 def _ratio(n_legs: int, result: dict) -> dict:
-    """MJX at this robot's largest batch that ran, over the peer (all threads and 1 thread)."""
+    """MJX at this robot's largest batch that ran, over the peer: its fastest row at the most
+    workers (threads or processes), and 1 thread."""
     ok = [
         r
         for r in result["mjx"]
@@ -871,12 +905,14 @@ def _ratio(n_legs: int, result: dict) -> dict:
     row: dict = dict(legs=n_legs)
     if ok and peers:
         best = max(ok, key=lambda r: r["batch"])
-        most = max(peers, key=lambda r: r["threads"])
+        n_most = max(r["threads"] for r in peers)
+        most = max((r for r in peers if r["threads"] == n_most), key=lambda r: r["steps_per_s"])
         one = min(peers, key=lambda r: r["threads"])
         row.update(
             mjx_batch=best["batch"],
             mjx_steps_per_s=best["steps_per_s"],
             peer_threads=most["threads"],
+            peer_workers=most.get("workers", "threads"),
             peer_steps_per_s=most["steps_per_s"],
             ratio=best["steps_per_s"] / most["steps_per_s"],
             ratio_vs_1_thread=best["steps_per_s"] / one["steps_per_s"],
@@ -958,7 +994,8 @@ def _print_row(r: dict) -> None:
         )
     else:
         print(
-            f"  c-peer {r['legs']:2d} legs {r['threads']:3d} threads x {r['batch']} trials: "
+            f"  c-peer {r['legs']:2d} legs {r['threads']:3d} {r.get('workers', 'threads')} x "
+            f"{r['batch']} trials: "
             f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s, "
             f"{r['cores_used']:.2f} cores used"
         )
@@ -1000,7 +1037,8 @@ MJX_COLUMNS = (
 )
 PEER_COLUMNS = (
     ("legs", "legs", "d"),
-    ("threads", "threads", "d"),
+    ("workers", "threads", "d"),
+    ("kind", "workers", "s"),
     ("trials", "batch", "d"),
     ("cores used", "cores_used", ".2f"),
     ("steps/s", "steps_per_s", ".3g"),
@@ -1012,7 +1050,8 @@ RATIO_COLUMNS = (
     ("legs", "legs", "d"),
     ("mjx batch", "mjx_batch", "d"),
     ("mjx steps/s", "mjx_steps_per_s", ".3g"),
-    ("peer threads", "peer_threads", "d"),
+    ("peer workers", "peer_threads", "d"),
+    ("peer kind", "peer_workers", "s"),
     ("peer steps/s", "peer_steps_per_s", ".3g"),
     ("mjx/peer", "ratio", ".2f"),
     ("mjx/peer 1 thread", "ratio_vs_1_thread", ".2f"),

@@ -33,15 +33,18 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import multiprocessing
 import os
 import time
+from collections.abc import Callable
 
+import jax
 import mujoco
 import numpy as np
 
 from mjx_legs import controller as ctl
 from mjx_legs import rollout as rl
-from mjx_legs.robots import Robot
+from mjx_legs.robots import Robot, load_robot
 
 
 def host_cores() -> int:
@@ -195,6 +198,7 @@ def run_peer(
     params: rl.TrialParams,
     seeds: np.ndarray | list[int] | range,
     n_threads: int = 1,
+    start: Callable[[], object] | None = None,
 ) -> PeerResult:
     """Run ``len(seeds)`` trials of the closed loop on the C engine with ``n_threads`` threads.
 
@@ -208,6 +212,8 @@ def run_peer(
       params: one trial's parameters, shared by every trial (``disabled`` (L,), scalars else).
       seeds: (N,) one integer per trial: its noise and jitter stream.
       n_threads: worker threads; 1 runs everything on the calling thread.
+      start: called once every trial is set up, just before the timed loop (a barrier, so that
+        the workers of :func:`run_peer_processes` start their loops together).
     """
     seeds = [int(s) for s in seeds]
     n, n_legs = len(seeds), robot.n_legs
@@ -315,6 +321,8 @@ def run_peer(
     bounds = np.linspace(0, n, min(n_threads, n) + 1).round().astype(int)
     chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
     states = [init(lo, hi) for lo, hi in chunks]
+    if start is not None:
+        start()
     t0, c0 = time.perf_counter(), time.process_time()
     if len(chunks) == 1:
         run_chunk(*chunks[0], *states[0])
@@ -333,3 +341,61 @@ def run_peer(
         n_trials=n,
         n_threads=len(chunks),
     )
+
+
+def run_peer_processes(
+    n_legs: int,
+    settings: rl.Settings,
+    params: rl.TrialParams,
+    seeds: np.ndarray | list[int] | range,
+    n_workers: int,
+    repeats: int = 1,
+) -> list[PeerResult]:
+    """:func:`run_peer` over ``n_workers`` processes, one thread each: the GIL-free peer.
+
+    The thread pool of :func:`run_peer` shares one interpreter, and its per-tick Python and numpy
+    work (setting controls, reading sensors, the controller) holds the GIL, so on many cores its
+    threads queue for it instead of stepping physics. Here each worker process runs a contiguous
+    chunk of the trials, as one thread of :func:`run_peer` does. The workers build their
+    ``MjData`` first and wait at a barrier, so their timed loops run together; the run's wall
+    time is the slowest worker's loop, its CPU time the sum of theirs. Process start-up and
+    imports are not timed, and happen once for ``repeats`` runs (one result each, in order).
+    Trials are independent: the records equal :func:`run_peer`'s.
+    """
+    seeds = [int(s) for s in seeds]
+    params = jax.tree.map(np.asarray, params)  # plain arrays: workers never touch a JAX device
+    bounds = np.linspace(0, len(seeds), min(n_workers, len(seeds)) + 1).round().astype(int)
+    chunks = [seeds[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
+    with ctx.Manager() as manager:
+        barrier = manager.Barrier(len(chunks))
+        with concurrent.futures.ProcessPoolExecutor(
+            len(chunks), mp_context=ctx, initializer=_worker_init
+        ) as pool:
+            futures = [
+                pool.submit(_worker, n_legs, settings, params, c, barrier.wait, repeats)
+                for c in chunks
+            ]
+            parts = [f.result() for f in futures]  # (worker, repeat)
+    return [
+        PeerResult(
+            record=jax.tree.map(lambda *xs: np.concatenate(xs), *[r.record for r in runs]),
+            wall_s=max(r.wall_s for r in runs),
+            cpu_s=sum(r.cpu_s for r in runs),
+            physics_steps=runs[0].physics_steps,
+            n_trials=len(seeds),
+            n_threads=len(chunks),
+        )
+        for runs in zip(*parts, strict=True)
+    ]
+
+
+def _worker_init() -> None:
+    # A worker only steps the C engine; keep JAX (imported with mjx_legs) off the GPU, where
+    # every process would otherwise reserve most of the device's memory.
+    jax.config.update("jax_platforms", "cpu")
+
+
+def _worker(n_legs, settings, params, seeds, start, repeats) -> list[PeerResult]:
+    robot = load_robot(n_legs)
+    return [run_peer(robot, settings, params, seeds, 1, start=start) for _ in range(repeats)]

@@ -13,8 +13,9 @@ import json
 import jax
 import numpy as np
 import pytest
+from mujoco import mjx
 
-from benchmarks import bench, cpu_peer
+from benchmarks import bench, cpu_peer, physics_profile
 from mjx_legs import controller as ctl
 from mjx_legs import rollout as rl
 from mjx_legs.robots import load_robot
@@ -79,7 +80,13 @@ def test_harness_runs_end_to_end(smoke):
     assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
     assert fit["compile_s"] > 0
     peer = saved["peer"]
-    assert [r["threads"] for r in peer] == [1, 2] and all(r["steps_per_s"] > 0 for r in peer)
+    assert [(r["threads"], r["workers"]) for r in peer] == [
+        (1, "threads"),
+        (2, "threads"),
+        (2, "processes"),
+    ]
+    assert all(r["steps_per_s"] > 0 for r in peer)
+    assert saved["ratio"][0]["peer_steps_per_s"] == max(r["steps_per_s"] for r in peer[1:])
     assert saved["ratio"][0]["mjx_batch"] == 2 and saved["ratio"][0]["ratio"] > 0
     assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
     assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(peer) + 1
@@ -169,6 +176,25 @@ def test_peer_does_not_depend_on_threads():
     two = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 2).record
     for f in dataclasses.fields(rl.Record):
         np.testing.assert_array_equal(getattr(one, f.name), getattr(two, f.name), err_msg=f.name)
+
+
+def test_process_peer_runs_the_same_trials():
+    """The process-pool peer splits trials over workers; each trial is the thread peer's."""
+    robot = load_robot(LEGS)
+    params = rl.default_params(robot)
+    ref = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 1).record
+    runs = cpu_peer.run_peer_processes(LEGS, SETTINGS, params, range(3), 2, repeats=2)
+    assert len(runs) == 2
+    for r in runs:
+        assert (r.n_trials, r.n_threads) == (3, 2) and r.wall_s > 0 and r.cpu_s > 0
+        for f in dataclasses.fields(rl.Record):
+            np.testing.assert_array_equal(getattr(r.record, f.name), getattr(ref, f.name), f.name)
+
+
+def test_peer_workers_are_checked():
+    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()) as err:
+        bench.parse_args(["--peer-workers", "threads,fibers"])
+    assert "fibers" in err.getvalue() and "processes" in err.getvalue()
 
 
 def test_numpy_controller_matches_controller():
@@ -261,3 +287,24 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
     assert saved["cold"]["cache_files"] > 0
     assert saved["identical"] == {"amputation-legs4.nc": True, "intact-legs4.nc": True}
     assert result["identical"] == saved["identical"]
+
+
+def test_physics_profile_stages_compose_to_the_step():
+    """The profile times what mjx.step does: its stages, run in order, are mjx.step."""
+    robot = load_robot(LEGS)
+    mx = mjx.put_model(rl.physics_model(robot, SETTINGS))
+    data, step = physics_profile.settled_batch(robot, mx, 2)
+    staged = jax.jit(jax.vmap(lambda d: physics_profile.staged_step(mx, d)))(data)
+    for name in ("qpos", "qvel", "qacc", "sensordata", "time"):
+        np.testing.assert_array_equal(getattr(staged, name), getattr(step(data), name), name)
+
+
+def test_physics_profile_runs():
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        rows = physics_profile.profile(LEGS, "auto", batch=2, min_s=0.0)
+    names = ["loop", *(name for name, _ in physics_profile.STAGES), "step"]
+    assert [r["stage"] for r in rows] == names
+    assert all(np.isfinite(r["ms"]) and r["compile_s"] > 0 for r in rows)
+    assert rows[-1]["share_of_step"] == 1.0 and rows[-1]["ms"] > 0
+    assert "step" in physics_profile.markdown(rows)
