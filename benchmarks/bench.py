@@ -544,7 +544,9 @@ def bench_peer(
         runs = cpu_peer.run_peer_processes(
             n_legs, settings, params, range(trials), threads, PEER_PROCESS_REPS
         )
-    while not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS):
+    while workers == "threads" and (
+        not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS)
+    ):
         runs.append(cpu_peer.run_peer(robot, settings, params, range(trials), threads))
     r = sorted(runs, key=lambda r: r.wall_s)[len(runs) // 2]
     peak, source = _peak_memory_mb(device=False)
