@@ -24,11 +24,11 @@ and reports:
   run really got; on GPU, the host thread); ``load_1min``: the host's 1-minute load average
   after the row. CPU timings are only as good as the host is idle.
 
-With ``--peer`` the same controller and MJCF run on the MuJoCo C engine over a thread pool
-(:mod:`benchmarks.cpu_peer`) at several thread counts, and the ratio MJX / peer is reported at
-each robot's largest batch; the agreement of the two (noise off, same start) is checked over
-the first ``CHECK_TICKS`` ticks. The tables are printed last; ``--out`` gets JSON, and CSV and
-Markdown tables beside it.
+With ``--peer`` the same controller and MJCF run on the MuJoCo C engine over a thread pool and
+over a process pool (:mod:`benchmarks.cpu_peer`) at several worker counts, and the ratio MJX /
+peer (its faster pool) is reported at each robot's largest batch; the agreement of the two
+(noise off, same start) is checked over the first ``CHECK_TICKS`` ticks. The tables are printed
+last; ``--out`` gets JSON, and CSV and Markdown tables beside it.
 """
 
 from __future__ import annotations
@@ -539,15 +539,14 @@ def bench_peer(
     """
     robot = load_robot(n_legs)
     params = rl.default_params(robot)
-    runs: list[cpu_peer.PeerResult] = []
     if workers == "processes":
         runs = cpu_peer.run_peer_processes(
             n_legs, settings, params, range(trials), threads, PEER_PROCESS_REPS
         )
-    while workers == "threads" and (
-        not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS)
-    ):
-        runs.append(cpu_peer.run_peer(robot, settings, params, range(trials), threads))
+    else:
+        runs: list[cpu_peer.PeerResult] = []
+        while not runs or (sum(r.wall_s for r in runs) < min_s and len(runs) < PEER_MAX_REPS):
+            runs.append(cpu_peer.run_peer(robot, settings, params, range(trials), threads))
     r = sorted(runs, key=lambda r: r.wall_s)[len(runs) // 2]
     peak, source = _peak_memory_mb(device=False)
     return dict(

@@ -3,11 +3,12 @@
 The same MJCF (``mjx_legs.rollout.physics_model``: same timestep, solver and iterations) is
 stepped by ``mujoco.mj_step`` in float64, one ``MjData`` per trial, spread over a
 ``ThreadPoolExecutor`` (``mj_step`` releases the GIL, so the threads run the physics in
-parallel). The per-leg controller of :mod:`mjx_legs.controller` is re-implemented here in plain
-numpy, vectorized over trials x legs. Each thread owns a contiguous chunk of trials and runs it
-through the whole horizon (physics of each trial, then one numpy controller call for the chunk),
-so threads never wait for each other at a tick and one thread's numpy work overlaps the
-others' physics.
+parallel), or over processes (:func:`run_peer_processes`, for hosts with many cores, where the
+threads' per-tick Python work queues for the GIL). The per-leg controller of
+:mod:`mjx_legs.controller` is re-implemented here in plain numpy, vectorized over trials x legs.
+Each thread owns a contiguous chunk of trials and runs it through the whole horizon (physics of
+each trial, then one numpy controller call for the chunk), so threads never wait for each other
+at a tick and one thread's numpy work overlaps the others' physics.
 
 One controller tick mirrors ``mjx_legs.rollout`` step by step:
 
