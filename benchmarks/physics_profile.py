@@ -37,6 +37,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smooth, solver, support
 
@@ -102,11 +103,13 @@ STAGES = (
 )
 
 
-def staged_step(m, d):
-    """``mjx.step`` as the composition of STAGES (tests/test_benchmarks.py: bit for bit)."""
+def stage_inputs(m, d) -> list:
+    """[d, stage 1 (d), stage 2 (stage 1 (d)), ...]: each stage's input, then the last output,
+    which is ``mjx.step(m, d)`` (``profile`` checks that, bit for bit)."""
+    out = [d]
     for _, stage in STAGES:
-        d = stage(m, d)
-    return d
+        out.append(stage(m, out[-1]))
+    return out
 
 
 def settled_batch(robot, mx, batch: int, seed: int = 0):
@@ -129,14 +132,25 @@ def settled_batch(robot, mx, batch: int, seed: int = 0):
 
 
 def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
-    """One row per stage (plus ``copy`` and ``step``) for this robot and Jacobian mode."""
+    """One row per stage (plus ``loop`` and ``step``) for this robot and Jacobian mode.
+
+    Every row also says whether the stages, run in order, gave exactly ``mjx.step``'s next
+    state (``stages_compose``): if not, the split does not time what a step does.
+    """
     robot = load_robot(n_legs)
     m = rl.physics_model(robot, rl.Settings(jacobian=jacobian))
     mx = mjx.put_model(m, device=jax.local_devices()[0])
-    data, _ = settled_batch(robot, mx, batch)
+    data, step = settled_batch(robot, mx, batch)
+    inputs = jax.jit(jax.vmap(lambda x: stage_inputs(mx, x)))(data)
+    stepped = step(data)
+    composes = all(
+        np.array_equal(getattr(inputs[-1], f), getattr(stepped, f))
+        for f in ("qpos", "qvel", "qacc", "sensordata", "time")
+    )
     sizes = dict(nv=m.nv, ncon=int(data._impl.contact.dist.shape[-1]))
     sizes["nefc"] = int(data._impl.efc_J.shape[-2])
     sizes["sparse"] = bool(support.is_sparse(m))  # the mass-matrix code MJX chose
+    sizes["stages_compose"] = composes
     rows = []
 
     zero = jax.device_put(jnp.float32(0.0))  # a runtime 0 that XLA cannot fold away
@@ -152,12 +166,10 @@ def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
         row = dict(legs=n_legs, jacobian=jacobian, stage=name, batch=batch, **sizes)
         row.update(lower_s=t1 - t0, compile_s=t2 - t1, loop_ms=1e3 * statistics.median(times))
         rows.append(row)
-        return jax.jit(jax.vmap(lambda x: fn(mx, x)))(d)  # the next stage's input
 
     timed("loop", lambda _m, x: x, data)
-    d = data
-    for name, fn in STAGES:
-        d = timed(name, fn, d)
+    for (name, fn), d in zip(STAGES, inputs, strict=False):
+        timed(name, fn, d)
     timed("step", mjx.step, data)
     loop_ms = rows[0]["loop_ms"]
     for r in rows:
@@ -208,8 +220,10 @@ def markdown(rows: list[dict]) -> str:
         mine = [r for r in rows if (r["legs"], r["jacobian"]) == (legs, jac)]
         parts = sum(r["ms"] for r in mine if r["stage"] not in ("loop", "step"))
         step = next(r["ms"] for r in mine if r["stage"] == "step")
+        same = "exactly" if mine[0]["stages_compose"] else "NOT"
         lines.append(f"\n{legs} legs, {jac}: sum of the stages {parts:.3f} ms = "
-                     f"{parts / step:.2f} x the whole step ({step:.3f} ms)")  # fmt: skip
+                     f"{parts / step:.2f} x the whole step ({step:.3f} ms); the stages in order "
+                     f"give {same} mjx.step's next state")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -13,7 +13,6 @@ import json
 import jax
 import numpy as np
 import pytest
-from mujoco import mjx
 
 from benchmarks import bench, cpu_peer, physics_profile
 from mjx_legs import controller as ctl
@@ -289,22 +288,14 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
     assert result["identical"] == saved["identical"]
 
 
-def test_physics_profile_stages_compose_to_the_step():
-    """The profile times what mjx.step does: its stages, run in order, are mjx.step."""
-    robot = load_robot(LEGS)
-    mx = mjx.put_model(rl.physics_model(robot, SETTINGS))
-    data, step = physics_profile.settled_batch(robot, mx, 2)
-    staged = jax.jit(jax.vmap(lambda d: physics_profile.staged_step(mx, d)))(data)
-    for name in ("qpos", "qvel", "qacc", "sensordata", "time"):
-        np.testing.assert_array_equal(getattr(staged, name), getattr(step(data), name), name)
-
-
 def test_physics_profile_runs():
+    """The stage profile runs, and its stages, run in order, are mjx.step bit for bit."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         rows = physics_profile.profile(LEGS, "auto", batch=2, min_s=0.0)
     names = ["loop", *(name for name, _ in physics_profile.STAGES), "step"]
     assert [r["stage"] for r in rows] == names
     assert all(np.isfinite(r["ms"]) and r["compile_s"] > 0 for r in rows)
+    assert all(r["stages_compose"] for r in rows)
     assert rows[-1]["share_of_step"] == 1.0 and rows[-1]["ms"] > 0
     assert "step" in physics_profile.markdown(rows)
