@@ -4,7 +4,7 @@
         --out results/bench/physics_profile.json
 
 The closed loop's cost is almost all physics (BENCHMARKS.md, the physics-stage row), and the
-20-legged robot's step costs an order of magnitude more than the 6-legged one's. This script
+20-legged robot's step costs 3.5x (2-core CPU) to 11x (H200) the 6-legged one's. This script
 says which part of the step that is, and which part of the compile time.
 
 For each robot and Jacobian mode (``Settings.jacobian``: MJX's ``auto`` picks sparse mass-matrix
