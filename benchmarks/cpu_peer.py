@@ -186,6 +186,12 @@ class PeerResult:
         return self.cpu_s / self.wall_s
 
 
+def _chunks(n: int, k: int) -> list[tuple[int, int]]:
+    """(lo, hi) of ``min(k, n)`` contiguous, near-equal chunks of ``range(n)``."""
+    bounds = np.linspace(0, n, min(k, n) + 1).round().astype(int)
+    return [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
 def _scalar(x) -> float:
     v = np.asarray(x, np.float64)
     if v.ndim:
@@ -319,8 +325,7 @@ def run_peer(
                 rec["active"][sl, j] = active
                 rec["qpos"][sl, j] = qpos
 
-    bounds = np.linspace(0, n, min(n_threads, n) + 1).round().astype(int)
-    chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    chunks = _chunks(n, n_threads)
     states = [init(lo, hi) for lo, hi in chunks]
     if start is not None:
         start()
@@ -365,8 +370,7 @@ def run_peer_processes(
     """
     seeds = [int(s) for s in seeds]
     params = jax.tree.map(np.asarray, params)  # plain arrays: workers never touch a JAX device
-    bounds = np.linspace(0, len(seeds), min(n_workers, len(seeds)) + 1).round().astype(int)
-    chunks = [seeds[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    chunks = [seeds[lo:hi] for lo, hi in _chunks(len(seeds), n_workers)]
     ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
     with ctx.Manager() as manager:
         barrier = manager.Barrier(len(chunks))
