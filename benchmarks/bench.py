@@ -144,6 +144,7 @@ def environment() -> dict:
         host_cores=cpu_peer.host_cores(),
         cpu_model=_cpu_model(),
         load_avg_1min=round(os.getloadavg()[0], 2),
+        xla_flags=os.environ.get("XLA_FLAGS", ""),  # flags set outside the compile options
         x64=bool(jax.config.jax_enable_x64),
         matmul_precision=jax.config.jax_default_matmul_precision,
         compilation_cache=jax.config.jax_compilation_cache_dir
@@ -304,7 +305,7 @@ def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True
     engine's (params, seed, trial index); placed on the default device if ``device``."""
     params = batched(rl.default_params(robot), batch)
     if stage == "study":
-        args = (params, np.uint32(0), np.arange(batch, dtype=np.uint32))
+        args = (params, np.zeros(batch, np.uint32), np.arange(batch, dtype=np.uint32))
     else:
         args = (params, trial_keys(batch))
     return jax.device_put(args) if device else args

@@ -47,6 +47,12 @@ from mjx_legs import controller as ctl
 from mjx_legs import rollout as rl
 from mjx_legs.robots import Robot, load_robot
 
+# The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), its
+# fastest, whatever the MJX settings say: on the 2-core CPU the 20-legged model stepped at
+# 9.9-13.6 K steps/s with auto against 9.1-9.3 K dense (mj_step, 4000 steps, two runs each).
+# The layout changes round-off only, so the trajectories still agree (BENCHMARKS.md).
+PEER_JACOBIAN = "auto"
+
 
 def host_cores() -> int:
     """Cores this process may run on (the affinity mask, which may be less than os.cpu_count)."""
@@ -230,7 +236,7 @@ def run_peer(
     disabled = np.broadcast_to(np.asarray(params.disabled) > 0.5, (n_legs,))
     joint_jitter, yaw_jitter = _scalar(params.joint_jitter), _scalar(params.yaw_jitter)
 
-    m = rl.physics_model(robot, settings)
+    m = rl.physics_model(robot, dataclasses.replace(settings, jacobian=PEER_JACOBIAN))
     m.geom_friction[:, 0] *= _scalar(params.friction)
     act_flat = robot.leg_actuators.ravel()  # (3 L,) actuator ids, leg-major as targets
     touch_adr, root = robot.touch_adr, robot.root_body

@@ -9,9 +9,12 @@
 This script runs that command twice, each time as a fresh process (interpreter start, imports,
 device start-up and writing the results files all count):
 
-1. **cold**: an empty JAX persistent compilation cache (``<out>/jax_cache``, deleted first);
-2. **warm**: the same cache, now filled by the cold run, and a new output directory (so no
-   finished chunk is reused: every trial runs again, only the compilation is saved).
+1. **cold**: an empty JAX persistent compilation cache (``<out>/jax_cache``, deleted first),
+   and an empty executables store (``mjx_legs.executables``) inside it (``--no-store``: none,
+   so that the warm run traces every program again and JAX's cache alone saves the rest);
+2. **warm**: the same cache and store, now filled by the cold run, and a new output
+   directory (so no finished chunk is reused: every trial runs again, only the compilation
+   and tracing are saved).
 
 It then checks that the warm run's results are bit-identical to the cold run's (the cached
 executables are the same programs), and with ``--baselines`` runs the baselines study into the
@@ -30,13 +33,18 @@ import subprocess
 import sys
 import time
 
+from mjx_legs import executables
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CORE_KINDS = "intact,amputation"
 
 
-def run_paper(out: pathlib.Path, cache: pathlib.Path, kinds: str, extra: list[str]) -> dict:
+def run_paper(
+    out: pathlib.Path, cache: pathlib.Path, kinds: str, extra: list[str], use_store: bool = True
+) -> dict:
     """Run sweeps/paper.py in a fresh process; returns its wall time [s] and its timing file."""
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache), PYTHONUNBUFFERED="1")
+    env[executables.ENV] = str(cache / executables.SUBDIR) if use_store else "off"
     cmd = [sys.executable, str(ROOT / "sweeps" / "paper.py"), "--kinds", kinds, "--out", str(out)]
     cmd += ["--no-progress", *extra]
     print("$ " + " ".join(cmd), flush=True)
@@ -75,6 +83,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--seconds", type=float, help="simulated time per trial (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, every robot")
     ap.add_argument("--baselines", action="store_true", help="then run the baselines study")
+    ap.add_argument("--no-store", action="store_true", help="JAX's cache only (no exe store)")
     args = ap.parse_args(argv)
     extra = ["--preset", args.preset]
     for flag, value in (("--robots", args.robots), ("--seconds", args.seconds)):
@@ -85,20 +94,21 @@ def main(argv=None) -> dict:
     cache = args.out / "jax_cache"
     for d in (cache, args.out / "cold", args.out / "warm"):
         shutil.rmtree(d, ignore_errors=True)
-    result: dict = dict(command_extra=extra)
     args.out.mkdir(parents=True, exist_ok=True)
 
     def save():  # after every stage: a run cut short keeps what it measured
         (args.out / "paper_wall.json").write_text(json.dumps(result, indent=1))
 
-    result["cold"] = run_paper(args.out / "cold", cache, CORE_KINDS, extra)
+    use_store = not args.no_store
+    result = dict(command_extra=extra, executables_store=use_store)
+    result["cold"] = run_paper(args.out / "cold", cache, CORE_KINDS, extra, use_store)
     save()
-    result["warm"] = run_paper(args.out / "warm", cache, CORE_KINDS, extra)
+    result["warm"] = run_paper(args.out / "warm", cache, CORE_KINDS, extra, use_store)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
     save()
     if args.baselines:
         result["baselines"] = run_paper(args.out / "cold", cache, "intact,amputation,baselines",
-                                        extra)  # fmt: skip
+                                        extra, use_store)  # fmt: skip
         save()
 
     t = result["cold"]["timing"]
@@ -109,6 +119,17 @@ def main(argv=None) -> dict:
         kinds = r["timing"]["kinds"]
         cells = ", ".join(f"{k} {kinds[k]['wall_s']:.1f}" for k in kinds)
         print(f"{name:9s}  {r['wall_s']:14.1f}  {r['timing']['total_s']:12.1f}  {cells}")
+    print("\nper robot: waited for its program / ran its chunks [s], and where the program came "
+          "from (store: mjx_legs.executables; compiled: traced here, XLA's part possibly from "
+          "JAX's cache)")  # fmt: skip
+    for name in ("cold", "warm"):
+        for kind, k in result[name]["timing"]["kinds"].items():
+            cells = [
+                f"{n} legs {r.get('compile_wait_s', 0):.1f} / {r.get('run_s', 0):.1f} "
+                f"({r.get('program', '-')})"
+                for n, r in k.get("robots", {}).items()
+            ]
+            print(f"{name:5s} {kind:10s} " + ", ".join(cells))
     same = all(result["identical"].values())
     print(f"warm results bit-identical to cold: {same} ({len(result['identical'])} files)")
     return result

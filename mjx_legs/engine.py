@@ -33,7 +33,15 @@ Execution model
   (tracing takes turns on the GIL, XLA compilations overlap), and each robot runs as soon as
   its own program is ready, while the others still compile: a cold study costs about the
   slowest compilation plus the run, not the sum of the compilations.
+- **Stored programs.** Each executable is also kept by :mod:`mjx_legs.executables` (when a
+  store directory is set: by default beside JAX's persistent compilation cache), so a later
+  process loads it instead of tracing, lowering and compiling it again.
 - **Keys.** Trial i's JAX key is ``fold_in(key(study seed), i)`` (i = global trial index).
+- **Studies together.** ``run_studies`` runs several studies with the same robots and
+  settings as one table per robot (rows study by study), so they share tiles, calls and
+  chunks (``<a>+<b>-legs<n>.chunks``), and splits the results into one file per study. Each
+  trial keeps its study's seed and index, hence its key; only the tiles' composition differs
+  from a separate run.
 
 Bit-identity (measured December 2026, jax 0.11.2; tests/test_engine.py checks the CPU rows)
 - CPU (2 cores): per-trial results depend on the compiled batch size: batches 2..7 gave bits
@@ -90,6 +98,7 @@ import pathlib
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -101,7 +110,7 @@ from jax.sharding import PartitionSpec as P
 from tqdm import tqdm
 
 import mjx_legs
-from mjx_legs import metrics, robots, store, summary
+from mjx_legs import executables, metrics, robots, store, summary
 from mjx_legs import rollout as ro
 from mjx_legs import study as st
 
@@ -285,7 +294,11 @@ def make_plan(
 
 @functools.cache
 def program(robot: robots.Robot, settings: ro.Settings):
-    """``jit(vmap(trial))``: (TrialParams (n,), seed (), index (n,)) -> (metrics, Record)."""
+    """``jit(vmap(trial))``: (TrialParams (n,), seed (n,), index (n,)) -> (metrics, Record).
+
+    seed and index of each trial are its study's seed and its index in that study (the
+    TrialTable's ``seed`` and ``trial``): its key does not depend on what else runs beside it.
+    """
     rollout = ro.make_rollout(robot, settings)  # model on this process's first local device
     times = settings.record_times()
 
@@ -294,57 +307,102 @@ def program(robot: robots.Robot, settings: ro.Settings):
         m = metrics.rollout_metrics(record, times, params.disabled, params.amputation_time)
         return m, record
 
-    return jax.jit(jax.vmap(trial, in_axes=(0, None, 0)))
+    return jax.jit(jax.vmap(trial))
 
 
 _COMPILED: dict[tuple, object] = {}  # compiled executables, reused by later studies
+# One lowering at a time. Lowering (tracing) holds the GIL, so robots compiling ahead on
+# threads lowered interleaved and each finished only when all had: on an H200 host the
+# 4-legged program, the first to run, waited 135 s in a cold paper study, while each program
+# took 60-66 s to lower beside four others against about 15 s alone (BENCHMARKS.md). In
+# turn, each program starts its XLA compilation (which runs without the GIL) as soon as it
+# is lowered, and the first robot runs sooner.
+_LOWERING = threading.Lock()
+# How each executable of _COMPILED was made: "store" (loaded by mjx_legs.executables) or
+# "compiled" (traced, lowered and compiled by XLA, possibly from JAX's persistent cache).
+_SOURCE: dict[tuple, str] = {}
 
 
-def _args(table: st.TrialTable, seed: int, index: np.ndarray):
-    return table.params(index), np.uint32(seed), index.astype(np.uint32)
+def _args(table: st.TrialTable, rows: np.ndarray):
+    """The program's inputs for the rows ``rows`` of ``table``: (params, seed, index) (n,)."""
+    seed, index = table.seed[rows].astype(np.uint32), table.trial[rows].astype(np.uint32)
+    return table.params(rows), seed, index
 
 
-def compile_program(robot, settings, table, seed, tile, devices, placement) -> list:
+def _targets(devices, placement) -> list[tuple[tuple[int, ...], object]]:
+    """[(device ids, where its inputs go: a device or a sharding)] of a program's executables."""
+    if placement == "spmd":
+        return [(tuple(d.id for d in devices), _spmd_sharding(devices))]
+    return [((d.id,), d) for d in devices]
+
+
+def _program_keys(robot, settings, tile, devices, placement) -> list[tuple]:
+    return [(robot, settings, tile, placement, ids) for ids, _ in _targets(devices, placement)]
+
+
+def _store_name(robot, settings, tile, placement, ids, args, device) -> str:
+    """The executables-store key of one executable (mjx_legs.executables)."""
+    leaves, tree = jax.tree.flatten(args)
+    fields = dict(
+        model=robot.model_hash,
+        settings=dataclasses.asdict(settings),
+        tile=tile,
+        placement=placement,
+        device_ids=list(ids),
+        inputs=[str(tree)] + [f"{np.shape(x)} {np.asarray(x).dtype}" for x in leaves],
+    )
+    return executables.key(fields, device)
+
+
+def compile_program(robot, settings, table, tile, devices, placement) -> list:
     """Compiled executables: one per device ("device") or one over all devices ("spmd").
 
-    Per-device executables compile in parallel threads (XLA releases the GIL); on GPU the
-    persistent compilation cache, when enabled, serves devices after the first.
+    Each comes from this process's memory, else from the executables store (no tracing,
+    mjx_legs.executables), else it is lowered here and compiled; per-device executables compile
+    in parallel threads (XLA releases the GIL), and JAX's persistent compilation cache, when
+    enabled, serves devices after the first. Newly compiled ones go into the store.
     """
-    fn = program(robot, settings)
     index = np.zeros(tile * (len(devices) if placement == "spmd" else 1), np.int64)
-    args = _args(table, seed, index)
-    if placement == "spmd":
-        targets = [(tuple(d.id for d in devices), _spmd_shardings(devices))]
-    else:
-        targets = [((d.id,), (d, d)) for d in devices]
-
-    keys = [(robot, settings, tile, placement, ids) for ids, _ in targets]
+    args = _args(table, index)
+    by_id = {d.id: d for d in devices}
+    keys = _program_keys(robot, settings, tile, devices, placement)
+    names = {}
+    for key, (ids, _) in zip(keys, _targets(devices, placement), strict=True):
+        if key not in _COMPILED:
+            names[key] = _store_name(robot, settings, tile, placement, ids, args, by_id[ids[0]])
+            exe = executables.load(names[key])
+            if exe is not None:
+                _COMPILED[key], _SOURCE[key] = exe, "store"
     # Lower in this thread (the trace is shared), compile the missing ones in parallel.
     lowered = {}
-    for key, (_, where) in zip(keys, targets, strict=True):
-        if key not in _COMPILED:
-            lowered[key] = fn.lower(*_place(args, where))
+    with _LOWERING:
+        for key, (_, where) in zip(keys, _targets(devices, placement), strict=True):
+            if key not in _COMPILED:
+                lowered[key] = program(robot, settings).lower(*_place(args, where))
     workers = max(1, min(len(lowered), os.cpu_count() or 1))
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
         compiled = list(pool.map(lambda low: low.compile(), lowered.values()))
-    _COMPILED.update(zip(lowered, compiled, strict=True))
+    for key, exe in zip(lowered, compiled, strict=True):
+        _COMPILED[key], _SOURCE[key] = exe, "compiled"
+        executables.save(names[key], exe)
     return [_COMPILED[k] for k in keys]
 
 
-def _spmd_shardings(devices):
-    mesh = Mesh(np.array(devices), ("trials",))
-    return NamedSharding(mesh, P("trials")), NamedSharding(mesh, P())
+def program_source(robot, settings, tile, devices, placement) -> str:
+    """How this process got the program's executables: "store", "compiled" or "unknown";
+    several kinds joined by "+" (devices served differently)."""
+    keys = _program_keys(robot, settings, tile, devices, placement)
+    return "+".join(sorted({_SOURCE.get(k, "unknown") for k in keys}))
 
 
-def _place(args, target):
-    """Put (params, seed, index) on a device, or shard them (trials) / replicate the seed."""
-    batched, replicated = target
-    params, seed, index = args
-    return (
-        jax.device_put(params, batched),
-        jax.device_put(seed, replicated),
-        jax.device_put(index, batched),
-    )
+def _spmd_sharding(devices):
+    """Inputs split along trials over a 1-D "trials" mesh of ``devices``."""
+    return NamedSharding(Mesh(np.array(devices), ("trials",)), P("trials"))
+
+
+def _place(args, where):
+    """Put (params, seed, index) on a device, or shard them along trials (a NamedSharding)."""
+    return jax.device_put(args, where)
 
 
 def run_trials(
@@ -352,20 +410,20 @@ def run_trials(
     table: st.TrialTable,
     index: np.ndarray,
     plan: Plan,
-    seed: int,
     devices: Sequence,
     placement: str = "device",
     series: np.ndarray | None = None,
     series_every: int = 1,
 ) -> dict[str, np.ndarray]:
-    """Run the trials ``index`` (global indices) and return one chunk's arrays.
+    """Run the rows ``index`` of ``table`` and return one chunk's arrays.
 
-    Returns ``trial`` (n,), ``m.<metric>`` (n, ...) and, for the trials of ``index`` that are
-    in ``series``, ``series_trial`` (s,) and ``s.<field>`` (s, T // series_every, ...).
+    Returns ``trial`` (n,) (= ``index``), ``m.<metric>`` (n, ...) and, for the rows of
+    ``index`` that are in ``series``, ``series_trial`` (s,) and ``s.<field>`` (s,
+    T // series_every, ...).
     """
     parts = []
     for call in plan.calls(index):
-        parts += _dispatch(executables, table, call, seed, devices, placement)
+        parts += _dispatch(executables, table, call, devices, placement)
     out = {"trial": index.astype(np.int64)}
     names = parts[0][1].keys()
     for name in names:
@@ -374,7 +432,7 @@ def run_trials(
     return out
 
 
-def _dispatch(executables, table, call, seed, devices, placement):
+def _dispatch(executables, table, call, devices, placement):
     """Start every tile of a call, one per device, then fetch the metrics.
 
     Returns [(real (n,) bool, metrics, trials (n,), record on device)] per tile ("device") or
@@ -383,11 +441,11 @@ def _dispatch(executables, table, call, seed, devices, placement):
     if placement == "spmd":
         call = call + [(call[-1][0], np.zeros_like(call[-1][1]))] * (len(devices) - len(call))
         trials, real = np.concatenate([t for t, _ in call]), np.concatenate([r for _, r in call])
-        m, rec = executables[0](*_place(_args(table, seed, trials), _spmd_shardings(devices)))
+        m, rec = executables[0](*_place(_args(table, trials), _spmd_sharding(devices)))
         return [(real, jax.device_get(m), trials, rec)]
     started = []
     for (trials, real), device, exe in zip(call, devices, executables, strict=False):
-        args = _place(_args(table, seed, trials), (device, device))
+        args = _place(_args(table, trials), device)
         started.append((real, exe(*args), trials))
     return [(real, jax.device_get(m), trials, rec) for real, (m, rec), trials in started]
 
@@ -436,17 +494,21 @@ def versions() -> dict[str, str]:
 
 
 def run_key(
-    study: st.Study,
+    study: st.Study | Sequence[st.Study],
     robot: robots.Robot,
     plan: Plan,
     devices,
     placement: str,
     deterministic: bool = True,
 ) -> str:
-    """16 hex digits hashing everything that can change the bits of a chunk (module doc)."""
+    """16 hex digits hashing everything that can change the bits of a chunk (module doc).
+
+    study: one study, or the studies that run together (run_studies)."""
     d = devices[0]
+    studies = [study] if isinstance(study, st.Study) else list(study)
+    texts = [st.to_json(s.for_robot(robot.n_legs)) for s in studies]
     fields = {
-        "study": st.to_json(study.for_robot(robot.n_legs)),
+        "study": texts[0] if len(texts) == 1 else texts,
         "model": robot.model_hash,
         "code": code_hash(),
         "chunk_size": plan.chunk_size,
@@ -505,11 +567,26 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
     }
 
 
-# --- Running a study --------------------------------------------------------------------------
+# --- Running studies --------------------------------------------------------------------------
 
 
 def run_study(
     spec: st.Study | str | os.PathLike,
+    out_dir: str | os.PathLike,
+    chunk_size: int | None = None,
+    progress: bool = True,
+    **options,
+) -> dict[int, pathlib.Path]:
+    """Run every trial of ``spec`` on each robot; returns {n_legs: path of the results file}.
+
+    spec: a Study or a study file. Options as for :func:`run_studies`.
+    """
+    study = spec if isinstance(spec, st.Study) else st.load(spec)
+    return run_studies([study], out_dir, chunk_size, progress, **options)[study.name]
+
+
+def run_studies(
+    specs: Sequence[st.Study | str | os.PathLike],
     out_dir: str | os.PathLike,
     chunk_size: int | None = None,
     progress: bool = True,
@@ -522,37 +599,46 @@ def run_study(
     on_chunk: Callable[[int, int], None] | None = None,
     wait_timeout: float | None = None,
     deterministic: bool = True,
-) -> dict[int, pathlib.Path]:
-    """Run every trial of ``spec`` on each robot; returns {n_legs: path of the results file}.
+) -> dict[str, dict[int, pathlib.Path]]:
+    """Run several studies together: on each robot their trials form one table, so they share
+    tiles, calls and chunks (fewer, fuller calls: on a GPU a small call costs about as much as
+    a full one). Returns {study name: {n_legs: path of its results file}}.
 
-    spec: a Study or a study file. chunk_size: trials per chunk file (default: one call),
-    rounded up to whole tiles. tile: trials per device per call, one number or {n_legs: tile}
-    (default, and for robots a mapping leaves out: from the memory budget [bytes per device]).
-    devices: local devices to use (default all). placement:
-    "device" or "spmd" (module doc). keep_chunks: keep the chunk files after assembling.
-    on_chunk(n_legs, chunk index): called after each chunk file is written (progress hooks).
-    wait_timeout: [s] how long processes wait for each other's files (None: forever).
-    deterministic: ask XLA for deterministic GPU kernels (DETERMINISTIC_FLAG; only possible
-    before the first device is touched). Without them GPU results are not reproducible, so
-    such a run never reuses chunks.
+    The studies must share robots, settings and ``series_every``. Each trial keeps its own
+    study's seed and index, hence its key and parameters; each study still gets its own
+    results file. What changes is only which trials share a tile, as with a different tile
+    size (the module docstring says when that changes bits); the run key covers it.
 
-    Everything is validated before anything is compiled; a finished results file with the
-    same run key is returned as is. Under jax.distributed every process returns once process 0
-    has written the file.
+    chunk_size: trials per chunk file (default: one call), rounded up to whole tiles. tile:
+    trials per device per call, one number or {n_legs: tile} (default, and for robots a
+    mapping leaves out: from the memory budget [bytes per device]). devices: local devices to
+    use (default all). placement: "device" or "spmd" (module doc). keep_chunks: keep the
+    chunk files after assembling. on_chunk(n_legs, chunk index): called after each chunk file
+    is written (progress hooks). wait_timeout: [s] how long processes wait for each other's
+    files (None: forever). deterministic: ask XLA for deterministic GPU kernels
+    (DETERMINISTIC_FLAG; only possible before the first device is touched). Without them GPU
+    results are not reproducible, so such a run never reuses chunks.
+
+    Everything is validated before anything is compiled; finished results files with the
+    same run key are returned as they are. Under jax.distributed every process returns once
+    process 0 has written the files.
     """
-    study = spec if isinstance(spec, st.Study) else st.load(spec)
-    st.validate(study)
-    st.check_resolved(study)
+    studies = tuple(s if isinstance(s, st.Study) else st.load(s) for s in specs)
+    for study in studies:
+        st.validate(study)
+        st.check_resolved(study)
+    _check_together(studies)
     if placement not in PLACEMENTS:
         raise st.StudyError(f"placement = {placement!r}: one of {', '.join(PLACEMENTS)}")
     tiles = {f"tile[{n}]": v for n, v in tile.items()} if isinstance(tile, Mapping) else {}
     options = {"chunk_size": chunk_size, "memory_budget": memory_budget}
     for name, v in (options | (tiles or {"tile": tile})).items():
         _check_option(name, v)
-    tables = {n: st.expand(study, n) for n in study.robots}  # host-side, before any compile
+    robot_list = studies[0].robots
+    parts = {n: [st.expand(s, n) for s in studies] for n in robot_list}  # host-side, no JAX
     deterministic = deterministic and request_deterministic_gpu()
     run = _Run(
-        study=study,
+        studies=studies,
         out_dir=pathlib.Path(out_dir),
         devices=list(devices or jax.local_devices()),
         placement=placement,
@@ -569,16 +655,84 @@ def run_study(
             "are not reproducible bit for bit, and chunks will not be reused",
             stacklevel=2,
         )
-    with concurrent.futures.ThreadPoolExecutor(max(1, len(tables))) as pool:
-        run.pending = {n: pool.submit(run.compile, tables[n]) for n in study.robots}
-        return {n: run.robot(tables[n]) for n in study.robots}
+    jobs = {n: _Job.of(studies, parts[n]) for n in robot_list}
+    with concurrent.futures.ThreadPoolExecutor(max(1, len(jobs))) as pool:
+        run.pending = {n: pool.submit(run.compile, jobs[n]) for n in robot_list}
+        paths = {n: run.robot(jobs[n]) for n in robot_list}
+    return {s.name: {n: paths[n][i] for n in robot_list} for i, s in enumerate(studies)}
+
+
+def _check_together(studies: tuple[st.Study, ...]) -> None:
+    """Studies run together share robots, settings and series_every, and differ in name."""
+    if not studies:
+        raise st.StudyError("no study to run")
+    first = studies[0]
+    names = [s.name for s in studies]
+    if len(set(names)) != len(names):
+        raise st.StudyError(f"studies run together need distinct names, got {names}")
+    for s in studies[1:]:
+        for field, a, b in (
+            ("robots", first.robots, s.robots),
+            ("settings", first.settings(), s.settings()),
+            ("series_every", first.series_every, s.series_every),
+        ):
+            if a != b:
+                raise st.StudyError(
+                    f"studies {first.name!r} and {s.name!r} cannot run together: {field} "
+                    f"{a!r} against {b!r} (run them one at a time)"
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """The trials of one or more studies on one robot, as one table (rows study by study)."""
+
+    studies: tuple[st.Study, ...]
+    table: st.TrialTable  # the studies' tables, one after another (st.concat_tables)
+    offsets: tuple[int, ...]  # first row of each study
+    sizes: tuple[int, ...]  # rows of each study
+
+    @classmethod
+    def of(cls, studies, tables) -> _Job:
+        sizes = tuple(len(t) for t in tables)
+        offsets = tuple(int(o) for o in np.cumsum((0,) + sizes[:-1]))
+        return cls(tuple(studies), st.concat_tables(tables), offsets, sizes)
+
+    @property
+    def name(self) -> str:
+        """``intact+amputation``: names the chunk directory and the results' ``run_together``."""
+        return "+".join(s.name for s in self.studies)
+
+    @property
+    def n_legs(self) -> int:
+        return self.table.n_legs
+
+    def series(self) -> np.ndarray:
+        """Rows whose time series are saved (each study's st.series_trials)."""
+        rows = [
+            o + st.series_trials(s, self.table.take(np.arange(o, o + n)))
+            for s, o, n in zip(self.studies, self.offsets, self.sizes, strict=True)
+        ]
+        return np.concatenate(rows).astype(np.int64)
+
+    def split(self, results: dict[str, np.ndarray], i: int) -> tuple[st.TrialTable, dict]:
+        """Study i's table and results, rows and series renumbered from 0."""
+        o, n = self.offsets[i], self.sizes[i]
+        rows = slice(o, o + n)
+        out = {k: v[rows] for k, v in results.items() if k == "trial" or k.startswith("m.")}
+        out["trial"] = out["trial"] - o
+        series = results["series_trial"]
+        keep = (series >= o) & (series < o + n)
+        out["series_trial"] = series[keep] - o
+        out |= {k: v[keep] for k, v in results.items() if k.startswith("s.")}
+        return self.table.take(np.arange(o, o + n)), out
 
 
 @dataclasses.dataclass
 class _Run:
-    """One run_study call: its options, and running one robot's table."""
+    """One run_studies call: its options, and running one robot's job."""
 
-    study: st.Study
+    studies: tuple[st.Study, ...]
     out_dir: pathlib.Path
     devices: list
     placement: str
@@ -588,79 +742,82 @@ class _Run:
     keep_chunks: bool
     on_chunk: Callable[[int, int], None] | None
     wait_timeout: float | None
-    # {n_legs: Future of compile()}: set by run_study, which starts every robot's compilation.
+    # {n_legs: Future of compile()}: set by run_studies, which starts every robot's compilation.
     pending: dict = dataclasses.field(default_factory=dict)
-    # {n_legs: {"compile_wait_s", "run_s", "chunks_run"}} of this process: the seconds its
-    # turn waited for the program (less than the compile time when it compiled ahead) and ran
-    # chunks. Written to the results file's attributes, so wall times stay with the results.
+    # {n_legs: {"compile_wait_s", "run_s", "chunks_run", "program"}} of this process: the
+    # seconds its turn waited for the program (less than the compile time when it compiled
+    # ahead) and ran chunks, and where the program came from (program_source). Written to the
+    # results files' attributes, so wall times stay with the results.
     timing: dict = dataclasses.field(default_factory=dict)
 
-    def _state(self, table: st.TrialTable):
-        """(robot, plan, run key, results path, chunk dir, chunks this process must run)."""
-        study, robot = self.study, robots.load_robot(table.n_legs)
+    @property
+    def settings(self) -> ro.Settings:
+        return self.studies[0].settings()
+
+    def _state(self, job: _Job):
+        """(robot, plan, run key, results paths, chunk dir, chunks this process must run)."""
+        robot = robots.load_robot(job.n_legs)
         opts = dict(self.plan_options)
         if isinstance(opts["tile"], Mapping):
             opts["tile"] = opts["tile"].get(robot.n_legs)
-        plan = make_plan(robot, study.settings(), len(table), self.devices, **opts)
-        key = run_key(study, robot, plan, self.devices, self.placement, self.deterministic)
-        final = store.result_path(self.out_dir, study.name, robot.n_legs)
-        if store.read_attr(final, "run_key") == key:
-            return robot, plan, key, final, None, []
-        cdir = store.chunk_dir(self.out_dir, study.name, robot.n_legs)
+        plan = make_plan(robot, self.settings, len(job.table), self.devices, **opts)
+        key = run_key(job.studies, robot, plan, self.devices, self.placement, self.deterministic)
+        finals = [store.result_path(self.out_dir, s.name, robot.n_legs) for s in job.studies]
+        if all(store.read_attr(f, "run_key") == key for f in finals):
+            return robot, plan, key, finals, None, []
+        cdir = store.chunk_dir(self.out_dir, job.name, robot.n_legs)
         pid, n_proc = jax.process_index(), jax.process_count()
         todo = [
             c
             for c in range(plan.n_chunks)
             if c % n_proc == pid and not store.chunk_path(cdir, c, key).exists()
         ]
-        return robot, plan, key, final, cdir, todo
+        return robot, plan, key, finals, cdir, todo
 
-    def compile(self, table: st.TrialTable) -> list | None:
+    def compile(self, job: _Job) -> list | None:
         """The executables of this robot's program, or None when no chunk is left to run."""
-        robot, plan, _, _, _, todo = self._state(table)
-        return self._executables(robot, plan, table) if todo else None
+        robot, plan, _, _, _, todo = self._state(job)
+        return self._executables(robot, plan, job) if todo else None
 
-    def _executables(self, robot, plan, table) -> list:
-        study = self.study
+    def _executables(self, robot, plan, job: _Job) -> list:
         return compile_program(
-            robot, study.settings(), table, study.seed, plan.tile, self.devices, self.placement
+            robot, self.settings, job.table, plan.tile, self.devices, self.placement
         )
 
-    def robot(self, table: st.TrialTable) -> pathlib.Path:
-        """Run (or resume, or reuse) one robot's trials; returns its results file."""
-        robot, plan, key, final, cdir, todo = self._state(table)
+    def robot(self, job: _Job) -> list[pathlib.Path]:
+        """Run (or resume, or reuse) one robot's trials; returns its results files."""
+        robot, plan, key, finals, cdir, todo = self._state(job)
         if cdir is None:
-            return final
+            return finals
         pid = jax.process_index()
         if todo:
-            self.chunks(robot, table, plan, key, cdir, todo)
+            self.chunks(robot, job, plan, key, cdir, todo)
         if pid == 0:
-            self.assemble(robot, table, plan, key, cdir, final)
+            self.assemble(robot, job, plan, key, cdir, finals)
         else:
-            # Wait for process 0's file: processes then leave together, and none sits in
+            # Wait for process 0's files: processes then leave together, and none sits in
             # jax.distributed's shutdown barrier (which times out after 5 min, killing all).
-            done = lambda: [] if store.read_attr(final, "run_key") == key else [final]  # noqa: E731
-            _wait_for(done, self.wait_timeout)
-        return final
+            left = lambda: [f for f in finals if store.read_attr(f, "run_key") != key]  # noqa: E731
+            _wait_for(left, self.wait_timeout)
+        return finals
 
-    def chunks(self, robot, table, plan, key, cdir, todo) -> None:
+    def chunks(self, robot, job: _Job, plan, key, cdir, todo) -> None:
         """Compile, then run and write the chunks ``todo``, with a progress bar."""
-        study = self.study
-        series = st.series_trials(study, table)
-        label = f"{study.name} legs{robot.n_legs}"
+        series, every = job.series(), job.studies[0].series_every
+        label = f"{job.name} legs{robot.n_legs}"
         with tqdm(total=len(todo), desc=label, unit="chunk", disable=not self.progress) as bar:
             bar.set_postfix_str(f"compiling {plan.tile} trials/device x {plan.n_devices} device(s)")
             t0 = time.perf_counter()
             pending = self.pending.get(robot.n_legs)
             exe = pending.result() if pending is not None else None
-            exe = exe or self._executables(robot, plan, table)
+            exe = exe or self._executables(robot, plan, job)
             waited = time.perf_counter() - t0
             bar.set_postfix_str(f"compiled (waited {waited:.0f} s)")
             done, t0 = 0, time.perf_counter()
             for c in todo:
                 index = plan.chunk(c)
-                chunk = run_trials(exe, table, index, plan, study.seed, self.devices,
-                                   self.placement, series, study.series_every)  # fmt: skip
+                chunk = run_trials(exe, job.table, index, plan, self.devices, self.placement,
+                                   series, every)  # fmt: skip
                 store.write_chunk(store.chunk_path(cdir, c, key), chunk, key)
                 done += len(index)
                 bar.update(1)
@@ -668,23 +825,31 @@ class _Run:
                 if self.on_chunk is not None:
                     self.on_chunk(robot.n_legs, c)
         self.timing[robot.n_legs] = dict(
-            compile_wait_s=waited, run_s=time.perf_counter() - t0, chunks_run=len(todo)
+            compile_wait_s=waited,
+            run_s=time.perf_counter() - t0,
+            chunks_run=len(todo),
+            program=program_source(robot, self.settings, plan.tile, self.devices, self.placement),
         )
 
-    def assemble(self, robot, table, plan, key, cdir, final) -> None:
-        """Wait for every chunk file, then write the results file (process 0)."""
-        study = self.study
+    def assemble(self, robot, job: _Job, plan, key, cdir, finals) -> None:
+        """Wait for every chunk file, then write each study's results file (process 0)."""
         paths = [store.chunk_path(cdir, c, key) for c in range(plan.n_chunks)]
         _wait_for(lambda: [p for p in paths if not p.exists()], self.wait_timeout)
         results = store.concat_chunks([store.read_chunk(p) for p in paths])
-        times = study.settings().record_times()[:: study.series_every]
-        attrs = metadata(study, robot, plan, self.devices, key, self.placement, self.deterministic)
+        results.setdefault("series_trial", np.zeros(0, np.int64))
         t = self.timing.get(robot.n_legs)  # absent when every chunk was on disk already
-        if t:  # this process's share: a resumed run reports only the chunks it ran
-            attrs |= t | {"wall_s": t["compile_wait_s"] + t["run_s"]}
-        store.write_dataset(
-            store.build_dataset(table, results, robot.leg_names, times, attrs), final
-        )
+        for i, (study, final) in enumerate(zip(job.studies, finals, strict=True)):
+            table, part = job.split(results, i)
+            times = study.settings().record_times()[:: study.series_every]
+            attrs = metadata(
+                study, robot, plan, self.devices, key, self.placement, self.deterministic
+            )
+            attrs["run_together"] = job.name
+            if t:  # this process's share: a resumed run reports only the chunks it ran
+                attrs |= t | {"wall_s": t["compile_wait_s"] + t["run_s"]}
+            store.write_dataset(
+                store.build_dataset(table, part, robot.leg_names, times, attrs), final
+            )
         if not self.keep_chunks:
             shutil.rmtree(cdir, ignore_errors=True)
 

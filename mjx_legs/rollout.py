@@ -67,7 +67,10 @@ class Settings:
       ``unroll``; 1 = a rolled loop). Changes speed and compile time, not the result.
     jacobian: "auto", "dense" or "sparse": MuJoCo's ``opt.jacobian``, which MJX reads as the
       mass-matrix layout (auto: sparse from nv >= 60, i.e. the 20-legged robot, else dense).
-      Changes speed and round-off, not the equations.
+      Changes speed and round-off, not the equations. Default "dense": every robot here has
+      nv <= 74, and on an H200 the dense 20-legged closed loop ran 3.0x as fast as auto's
+      sparse one and compiled in 0.54x the time (BENCHMARKS.md); on the 2-core CPU its step
+      is 6 % slower. The smaller robots are dense under auto too.
     """
 
     seconds: float = 30.0
@@ -77,7 +80,7 @@ class Settings:
     ls_iterations: int = 6
     record_qpos: bool = False
     unroll: int = 1
-    jacobian: str = "auto"
+    jacobian: str = "dense"
 
     def __post_init__(self):
         if self.jacobian not in JACOBIANS:

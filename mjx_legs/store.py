@@ -212,10 +212,16 @@ def load(path: str | os.PathLike, lazy: bool = True) -> xr.Dataset:
         return ds.load()
 
 
-def read_attr(path: pathlib.Path, name: str) -> str | None:
-    """One global attribute of a results file (None if the file or attribute is missing)."""
+def read_attrs(path: pathlib.Path) -> dict:
+    """The global attributes of a results file, numpy scalars as Python numbers ({} if the
+    file is missing or unreadable)."""
     try:
         with xr.open_dataset(path, engine="h5netcdf") as ds:
-            return ds.attrs.get(name)
+            return {k: v.item() if isinstance(v, np.generic) else v for k, v in ds.attrs.items()}
     except (OSError, ValueError):
-        return None
+        return {}
+
+
+def read_attr(path: pathlib.Path, name: str) -> str | None:
+    """One global attribute of a results file (None if the file or attribute is missing)."""
+    return read_attrs(path).get(name)

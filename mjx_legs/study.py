@@ -579,6 +579,19 @@ class TrialTable:
         )
 
 
+def concat_tables(tables: Sequence[TrialTable]) -> TrialTable:
+    """The rows of several studies' tables on one robot, one table after another.
+
+    Each row keeps its own ``trial`` (index within its study) and ``seed``, so it gets the same
+    JAX key and parameters as when its study runs alone (mjx_legs.engine runs such a table as
+    one batch of trials).
+    """
+    if len({t.n_legs for t in tables}) != 1:
+        raise ValueError("tables of different robots cannot be joined")
+    cols = {k: np.concatenate([t.columns()[k] for t in tables]) for k in tables[0].columns()}
+    return TrialTable(n_legs=tables[0].n_legs, **cols)
+
+
 # Controller fields a study does not vary: the SPEC values of ControllerParams.
 _CONSTANT_CONTROLLER_FIELDS = ("gamma", "signed_error", "mi", "lift_sign")
 

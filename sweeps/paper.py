@@ -4,15 +4,19 @@
     python sweeps/paper.py --kinds intact,amputation --out DIR     # the 4 x 700-trial core
     python sweeps/paper.py --preset quick --out results/quick      # the CPU-sized version
 
-The kinds run one after the other through mjx_legs.engine.run_study, with one tile per robot
-for all of them (by default the tile of the largest intact/amputation study), so each robot
-compiles ONE program that every kind reuses; the baselines take their fixed alpha from the
-intact results just written. All robots compile at once at the start (the engine's compile
-ahead). With ``JAX_COMPILATION_CACHE_DIR`` set (run.sh sets it) a second run of the same
-robots and settings loads the programs from the cache instead of compiling them.
+Intact and amputation run together through mjx_legs.engine.run_studies: on each robot their
+trials form one table, so they share tiles and calls (on a GPU a call of 512 trials costs
+about as much as one of 1024: fewer, fuller calls). The baselines run after them, with their
+fixed alpha from the intact results just written. ``--separate`` runs each kind alone, as
+the single-kind sweeps do. One tile per robot serves every call (by default the tile of the
+intact + amputation call), so each robot compiles ONE program. All robots compile at once at
+the start (the engine's compile ahead). With ``JAX_COMPILATION_CACHE_DIR`` set (run.sh sets
+it) a second run of the same robots and settings loads the programs instead of compiling
+them (JAX's cache and mjx_legs.executables).
 
-Prints each kind's wall time and summary table, and writes ``<out>/paper-timing.json``
-(wall time per kind and in total, tiles, device). Rerunning resumes like every sweep.
+Prints each call's wall time and each kind's summary table, and writes
+``<out>/paper-timing.json`` (wall time per call and in total, tiles, device). Rerunning
+resumes like every sweep.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ if __package__ in (None, ""):  # run as a script: python sweeps/paper.py
 
 import jax
 
-from mjx_legs import engine, robots, summary
+from mjx_legs import engine, robots, store, summary
 from mjx_legs import study as st
 
 
@@ -41,6 +45,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
     ap.add_argument("--save-series", type=int, help="series for the first N trials per group")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper"))
+    ap.add_argument("--separate", action="store_true", help="run each kind alone (more calls)")
+    ap.add_argument(
+        "--no-deterministic",
+        action="store_true",
+        help="GPU: faster kernels (x1.7 for 20 legs on an H200) whose results differ from run "
+        "to run; such a run is never resumed",
+    )
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 
@@ -66,21 +77,45 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
     return [st.from_args(k, sweep_args) for k in kinds]
 
 
-def shared_tiles(plan: list[st.Study], tile: int | None) -> dict[int, int]:
-    """{n_legs: tile}: ``tile``, or per robot the tile of its largest non-baseline study."""
+def steps(plan: list[st.Study], separate: bool = False) -> list[list[st.Study]]:
+    """The studies in run order, grouped into the calls of engine.run_studies: intact and
+    amputation together (one table per robot: fewer, fuller calls), then the baselines, which
+    need the intact results first. ``separate``: every study alone."""
+    if separate:
+        return [[s] for s in plan]
+    first = [s for s in plan if s.name != "baselines"]
+    rest = [[s] for s in plan if s.name == "baselines"]
+    return ([first] if first else []) + rest
+
+
+def shared_tiles(groups: list[list[st.Study]], tile: int | None) -> dict[int, int]:
+    """{n_legs: tile}: ``tile``, or per robot the tile of its largest call of studies that
+    are not baselines (the baselines take it too, so one program serves every call)."""
     sizes = {}
-    for s in plan:
-        if s.name == "baselines" and len(plan) > 1:
+    for group in groups:
+        if group[0].name == "baselines" and len(groups) > 1:
             continue
-        for n in s.robots:
-            sizes[n] = max(sizes.get(n, 0), len(st.expand(s, n)))
+        for n in group[0].robots:
+            sizes[n] = max(sizes.get(n, 0), sum(len(st.expand(s, n)) for s in group))
     if tile:
         return {n: tile for n in sizes}
     device = jax.local_devices()[0]
+    settings = groups[0][0].settings()
     return {
-        n: engine.choose_tile(robots.load_robot(n), plan[0].settings(), size, device)
+        n: engine.choose_tile(robots.load_robot(n), settings, size, device)
         for n, size in sizes.items()
     }
+
+
+def robot_timing(paths: dict) -> dict[int, dict]:
+    """{n_legs: compile_wait_s, run_s, program} of this process, from the results files
+    (empty for a robot whose results were already on disk)."""
+    names = ("compile_wait_s", "run_s", "program")
+    out = {}
+    for n, path in paths.items():
+        attrs = store.read_attrs(path)
+        out[n] = {k: attrs[k] for k in names if k in attrs}
+    return out
 
 
 def main(argv=None) -> int:
@@ -90,29 +125,37 @@ def main(argv=None) -> int:
     except st.StudyError as e:
         print(f"sweeps/paper.py: error: {e}", file=sys.stderr)
         return 2
-    engine.request_deterministic_gpu()  # before the first device is touched (choose_tile)
-    tiles = shared_tiles(plan, args.tile)
+    if not args.no_deterministic:
+        engine.request_deterministic_gpu()  # before the first device is touched (choose_tile)
+    groups = steps(plan, args.separate)
+    tiles = shared_tiles(groups, args.tile)
     print("tiles: " + ", ".join(f"{n} legs {t}" for n, t in tiles.items()), flush=True)
     timing = dict(device=jax.local_devices()[0].device_kind, tiles=tiles, kinds={}, total_s=0.0)
     t_start = time.perf_counter()
-    for s in plan:
+    for group in groups:
         t0 = time.perf_counter()
-        if s.name == "baselines":
-            s = st.with_fixed_alpha(s, engine.fixed_alpha_reference(s, args.out, args.out))
+        if group[0].name == "baselines":
+            s = group[0]
+            group = [st.with_fixed_alpha(s, engine.fixed_alpha_reference(s, args.out, args.out))]
+        name = "+".join(s.name for s in group)
 
-        def chunk_done(n_legs, chunk, kind=s.name):  # a timeline that survives a killed run
+        def chunk_done(n_legs, chunk, name=name):  # a timeline that survives a killed run
             at = time.perf_counter() - t_start
-            print(f"  {kind} {n_legs} legs: chunk {chunk} written at {at:.1f} s", flush=True)
+            print(f"  {name} {n_legs} legs: chunk {chunk} written at {at:.1f} s", flush=True)
 
-        paths = engine.run_study(s, args.out, tile=tiles, progress=not args.no_progress,
-                                 on_chunk=chunk_done)  # fmt: skip
+        paths = engine.run_studies(group, args.out, tile=tiles, progress=not args.no_progress,
+                                   on_chunk=chunk_done,
+                                   deterministic=not args.no_deterministic)  # fmt: skip
         wall = time.perf_counter() - t0
-        trials = {n: len(st.expand(s, n)) for n in s.robots}
-        timing["kinds"][s.name] = dict(wall_s=wall, trials=trials)
+        trials = {n: sum(len(st.expand(s, n)) for s in group) for n in group[0].robots}
+        first = paths[group[0].name]  # studies run together share their timing attributes
+        timing["kinds"][name] = dict(wall_s=wall, trials=trials, robots=robot_timing(first))
         timing["total_s"] = time.perf_counter() - t_start
-        print(f"\n{s.name}: {sum(trials.values())} trials in {wall:.1f} s")
-        print(summary.format_table(summary.summarize_files(paths)), flush=True)
-        args.out.mkdir(parents=True, exist_ok=True)  # after every kind: a cut run keeps it
+        print(f"\n{name}: {sum(trials.values())} trials in {wall:.1f} s")
+        for s in group:
+            print(f"{s.name}:")
+            print(summary.format_table(summary.summarize_files(paths[s.name])), flush=True)
+        args.out.mkdir(parents=True, exist_ok=True)  # after every call: a cut run keeps it
         (args.out / "paper-timing.json").write_text(json.dumps(timing, indent=1))
     print(f"\npaper study ({', '.join(timing['kinds'])}): {timing['total_s']:.1f} s in all")
     return 0

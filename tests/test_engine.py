@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_legs import engine, robots, store, summary
+from mjx_legs import engine, executables, robots, store, summary
 from mjx_legs import study as st
 
 TILE = 2
@@ -190,11 +190,11 @@ def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
     friction[1], noise[2] = np.nan, np.nan  # trial 1 shares a tile with 0, trial 2 with 3
     bad = table.replace(friction=friction, noise_std=noise)
     devices = jax.local_devices()[:1]
-    exe = engine.compile_program(robot, settings, table, STUDY.seed, TILE, devices, "device")
+    exe = engine.compile_program(robot, settings, table, TILE, devices, "device")
     plan = engine.Plan(N, TILE, 1, N)
     index = np.arange(4)
-    clean = engine.run_trials(exe, table, index, plan, STUDY.seed, devices, series=index)
-    poisoned = engine.run_trials(exe, bad, index, plan, STUDY.seed, devices, series=index)
+    clean = engine.run_trials(exe, table, index, plan, devices, series=index)
+    poisoned = engine.run_trials(exe, bad, index, plan, devices, series=index)
     assert poisoned["m.diverged"].tolist() == [False, True, True, False]
     assert not clean["m.diverged"].any()
     assert np.isnan(poisoned["s.pos"][1]).any() and np.isnan(poisoned["s.o"][2]).any()
@@ -203,14 +203,58 @@ def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
             assert value[row].tobytes() == poisoned[name][row].tobytes(), f"{name}[{row}]"
 
 
+def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monkeypatch):
+    """mjx_legs.executables: a stored program is loaded instead of traced and compiled, and
+    computes the same bits; an unreadable entry is recompiled over, not trusted."""
+    monkeypatch.setenv(executables.ENV, str(tmp_path))
+    robot, settings = robots.load_robot(4), STUDY.settings()
+    table = st.expand(STUDY, 4)
+    devices = jax.local_devices()[:1]
+    (exe,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
+    args = engine._args(table, np.arange(TILE))
+    name = engine._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
+    assert executables.save(name, exe) == tmp_path / f"{name}.exe"
+    assert [p.name for p in tmp_path.iterdir()] == [f"{name}.exe"]  # no temporary file left
+
+    # A fresh process's view: nothing in memory, and tracing forbidden.
+    monkeypatch.setattr(engine, "_COMPILED", {})
+    monkeypatch.setattr(engine, "_SOURCE", {})
+    monkeypatch.setattr(engine, "program", lambda *a: pytest.fail("traced a stored program"))
+    (loaded,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
+    assert engine.program_source(robot, settings, TILE, devices, "device") == "store"
+    a, b = jax.device_get(exe(*args)), jax.device_get(loaded(*args))
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+    # A damaged entry: a warning and None, so that the caller compiles.
+    (tmp_path / f"{name}.exe").write_bytes(b"not an executable")
+    with pytest.warns(UserWarning, match="not loadable"):
+        assert executables.load(name) is None
+
+
+def test_executable_store_key_names_the_program_and_its_environment(monkeypatch):
+    device = jax.local_devices()[0]
+    fields = dict(model="m", tile=2)
+    base = executables.key(fields, device)
+    assert executables.key(dict(fields), device) == base  # a pure function of its inputs
+    assert executables.key(dict(fields, tile=4), device) != base
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", "") + " --xla_dump_to=/tmp/x")
+    assert executables.key(fields, device) != base
+    monkeypatch.setenv(executables.ENV, "off")
+    assert executables.directory() is None and executables.path(base) is None
+    monkeypatch.setenv(executables.ENV, "/some/dir")
+    assert executables.path(base) == pathlib.Path("/some/dir") / f"{base}.exe"
+    monkeypatch.delenv(executables.ENV)  # default: beside JAX's persistent cache, if any
+    cache = jax.config.jax_compilation_cache_dir
+    assert executables.directory() == (pathlib.Path(cache) / executables.SUBDIR if cache else None)
+
+
 def test_record_size_formula_matches_the_record():
     robot, settings = robots.load_robot(4), STUDY.settings()
     table = st.expand(STUDY, 4)
     shapes = jax.eval_shape(
         engine.program(robot, settings),
-        table.params(np.arange(1)),
-        np.uint32(0),
-        np.zeros(1, np.uint32),
+        *engine._args(table, np.arange(1)),
     )
     record = shapes[1]
     size = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(record))
@@ -304,6 +348,32 @@ def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_e
             np.testing.assert_array_equal(var, reference[name], err_msg=name)
 
 
+def test_studies_run_together_give_each_study_its_separate_results(reference, tmp_path):
+    """run_studies: two studies as one table per robot; each file as if it ran alone (on CPU
+    the bits of a trial do not depend on its tile's other trials, module docstring)."""
+    other = dataclasses.replace(STUDY, name="other", seed=7, save_series=2, groups=STUDY.groups[:2])
+    alone = store.load(run(tmp_path / "alone", study=other))
+    ran = []
+    paths = engine.run_studies([STUDY, other], tmp_path / "together", tile=TILE,
+                               progress=False, on_chunk=lambda n, c: ran.append(c))  # fmt: skip
+    assert ran == list(range(6))  # one table of 6 + 5 trials: 6 tiles of 2, one chunk each
+    first, second = store.load(paths["e2e"][4]), store.load(paths["other"][4])
+    assert_same_results(first, reference)
+    assert_same_results(second, alone)
+    assert first.attrs["run_together"] == second.attrs["run_together"] == "e2e+other"
+    assert first.attrs["run_key"] == second.attrs["run_key"] != alone.attrs["run_key"]
+    assert not (tmp_path / "together" / "e2e+other-legs4.chunks").exists()
+
+
+def test_studies_run_together_must_share_settings(monkeypatch):
+    monkeypatch.setattr(engine, "compile_program", lambda *a: pytest.fail("compiled"))
+    longer = dataclasses.replace(STUDY, name="longer", seconds=2.0)
+    with pytest.raises(st.StudyError, match="settings"):
+        engine.run_studies([STUDY, longer], "/nonexistent/never-written")
+    with pytest.raises(st.StudyError, match="distinct names"):
+        engine.run_studies([STUDY, STUDY], "/nonexistent/never-written")
+
+
 def test_paper_driver_runs_every_kind_on_one_program(reference, tmp_path):
     """sweeps/paper.py: intact, amputation, baselines in one process, one tile, one program."""
     from sweeps import paper
@@ -315,8 +385,12 @@ def test_paper_driver_runs_every_kind_on_one_program(reference, tmp_path):
     # The shared Settings and tile are the reference study's: nothing new was compiled.
     assert len(engine._COMPILED) == before
     timing = json.loads((tmp_path / "paper-timing.json").read_text())
-    assert list(timing["kinds"]) == list(st.KINDS) and timing["tiles"] == {"4": TILE}
-    assert timing["kinds"]["intact"]["trials"] == {"4": st.QUICK_TRIALS["intact"]}
+    assert list(timing["kinds"]) == ["intact+amputation", "baselines"]
+    assert timing["tiles"] == {"4": TILE}
+    both = st.QUICK_TRIALS["intact"] + st.QUICK_TRIALS["amputation"]
+    assert timing["kinds"]["intact+amputation"]["trials"] == {"4": both}
+    # (compiled here, or loaded from a store that an earlier test session filled)
+    assert timing["kinds"]["baselines"]["robots"]["4"]["program"] in ("compiled", "store")
     intact = store.load(tmp_path / "intact-legs4.nc", lazy=False)
     base = store.load(tmp_path / "baselines-legs4.nc", lazy=False)
     fixed = base.alpha_fixed.values[base.group.values == "fixed"]

@@ -1,0 +1,155 @@
+"""Compiled study programs on disk, so that a warm run neither compiles nor traces.
+
+JAX's persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``) saves XLA's compilation, but
+a warm run still traces and lowers every program to compute that cache's key: 6-10 s per robot
+on a 2-core CPU and 10-15 s on the GPU hosts (BENCHMARKS.md), one robot at a time, because
+tracing holds the GIL. This store keeps the compiled executable itself
+(``jax.experimental.serialize_executable``) under a key of everything that determines it, and
+a later process loads it in about a second.
+
+Where: ``$MJX_LEGS_EXECUTABLES`` if set (``off`` disables the store), else
+``<JAX compilation cache dir>/mjx_legs-executables`` when JAX's cache has a directory (run.sh
+sets one), else nowhere. One file per executable, ``<key>.exe``, written atomically (a temporary
+file, then a rename), so a killed run leaves no half-written entry. Entries are pickles: load
+only a directory you wrote yourself, as with any cache. A file that fails to load is reported
+and recompiled over, never trusted.
+
+The key (:func:`key`) hashes the caller's description of the program (for a study: the model,
+the settings, the tile, the placement and the devices) with everything else that can change the
+compiled code or its results: the source of the package's result-producing modules and of the
+engine, the jax / jaxlib / mujoco / mujoco-mjx versions, the platform and device kind,
+``XLA_FLAGS``, and the JAX options that change what a program computes (below). Deleting the
+directory is always safe.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import pathlib
+import pickle
+import tempfile
+import warnings
+
+import jax
+import numpy as np
+
+ENV = "MJX_LEGS_EXECUTABLES"
+SUBDIR = "mjx_legs-executables"
+# JAX options that change the lowered program or its random numbers; a store entry made under
+# other values must not be reused.
+JAX_OPTIONS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+)
+# Modules of mjx_legs whose source is part of the key: the ones that produce results (they
+# build the program) and the engine (it defines the program's inputs and outputs).
+SOURCE_MODULES = ("robots", "controller", "rollout", "metrics", "study", "engine")
+
+
+def directory() -> pathlib.Path | None:
+    """The store's directory, or None when it is off (module docstring)."""
+    env = os.environ.get(ENV, "").strip()
+    if env.lower() == "off":
+        return None
+    if env:
+        return pathlib.Path(env)
+    cache = jax.config.jax_compilation_cache_dir
+    return pathlib.Path(cache) / SUBDIR if cache else None
+
+
+def source_hash() -> str:
+    """Hash of the source of SOURCE_MODULES."""
+    pkg = pathlib.Path(__file__).parent
+    h = hashlib.sha256()
+    for name in SOURCE_MODULES:
+        h.update((pkg / f"{name}.py").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def key(program: dict, device) -> str:
+    """32 hex digits naming one executable: ``program`` (JSON-able fields that describe it,
+    e.g. model hash, settings, input shapes) compiled for ``device``, plus the environment."""
+    import importlib.metadata
+
+    import jaxlib
+    import mujoco
+
+    fields = dict(
+        program=program,
+        source=source_hash(),
+        jax=jax.__version__,
+        jaxlib=jaxlib.__version__,
+        mujoco=mujoco.__version__,
+        mujoco_mjx=importlib.metadata.version("mujoco-mjx"),
+        platform=device.platform,
+        device_kind=device.device_kind,
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
+        processes=jax.process_count(),  # an executable of a jax.distributed client stays there
+        jax_options={name: str(getattr(jax.config, name, None)) for name in JAX_OPTIONS},
+    )
+    text = json.dumps(fields, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def path(name: str) -> pathlib.Path | None:
+    where = directory()
+    return None if where is None else where / f"{name}.exe"
+
+
+@functools.cache
+def _prepare_runtime() -> None:
+    """Register the kernels a stored program may call but this process has not loaded yet.
+
+    jaxlib loads its CPU LAPACK kernels (MJX's Cholesky factorizations call them) the first
+    time a program that needs them is lowered. A process that only loads a stored executable
+    never lowers one, and calling into the unloaded kernels crashes it (measured: a segfault
+    on the first call, 2-core CPU, jax 0.11.2). Lowering one small Cholesky loads them."""
+    x = np.eye(2, dtype=np.float32)
+    jax.jit(jax.numpy.linalg.cholesky).lower(x)
+
+
+def load(name: str):
+    """The stored executable ``name``, loaded and ready to call, or None (not stored, store off,
+    or unreadable: then a warning, and the caller compiles)."""
+    file = path(name)
+    if file is None or not file.exists():
+        return None
+    from jax.experimental import serialize_executable
+
+    _prepare_runtime()
+    try:
+        payload, in_tree, out_tree = pickle.loads(file.read_bytes())
+        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    except Exception as e:  # a truncated, foreign or incompatible file: never trusted
+        warnings.warn(f"{file}: not loadable ({type(e).__name__}: {e}); compiling", stacklevel=2)
+        return None
+
+
+def save(name: str, compiled) -> pathlib.Path | None:
+    """Store ``compiled`` (a ``jax.stages.Compiled``) as ``name``; returns its file, or None
+    when the store is off or the executable cannot be serialized (then a warning)."""
+    file = path(name)
+    if file is None:
+        return None
+    from jax.experimental import serialize_executable
+
+    try:
+        blob = pickle.dumps(serialize_executable.serialize(compiled))
+    except Exception as e:  # some backends cannot serialize; running is unaffected
+        warnings.warn(f"executable not stored ({type(e).__name__}: {e})", stacklevel=2)
+        return None
+    file.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=file.parent, prefix=f".{file.stem}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, file)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+    return file
