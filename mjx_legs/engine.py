@@ -58,8 +58,10 @@ Bit-identity (measured December 2026, jax 0.11.2; tests/test_engine.py checks th
   after 1 s). With ``--xla_gpu_deterministic_ops=true`` repeated runs were identical, but
   tiles grouped differently (chunk 3 vs 2 under the earlier, unaligned tiling) were not: per
   -trial bits depend on the batch composition there. Hence aligned tiles, and run_study asks
-  for deterministic kernels (DETERMINISTIC_FLAG) unless told not to. Not yet measured on GPU:
-  the aligned tiling's chunk-size invariance and the throughput cost of deterministic kernels.
+  for deterministic kernels (DETERMINISTIC_FLAG) unless told not to. Their cost, H200, 20
+  legs, batch 4096: 1.74x with the dense mass matrix, 4.7x with the sparse one (BENCHMARKS.md).
+  A cold and a warm paper study on one H200 gave bit-identical results (8 files). Not yet
+  measured on GPU: the aligned tiling's chunk-size invariance.
 - The rollout closes over the MJX model (``mjx.put_model``, committed to device 0). Under
   jit the closed-over arrays became program constants: a sharded call over 4 CPU devices ran
   without the "incompatible devices" error MJX_NOTES warns of, and per-device executables get
