@@ -372,7 +372,7 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     for key, (ids, _) in zip(keys, _targets(devices, placement), strict=True):
         if key not in _COMPILED:
             names[key] = _store_name(robot, settings, tile, placement, ids, args, by_id[ids[0]])
-            exe = executables.load(names[key])
+            exe = executables.load(names[key], [by_id[i] for i in ids])
             if exe is not None:
                 _COMPILED[key], _SOURCE[key] = exe, "store"
     # Lower in this thread (the trace is shared), compile the missing ones in parallel.

@@ -113,9 +113,10 @@ def _prepare_runtime() -> None:
     jax.jit(jax.numpy.linalg.cholesky).lower(x)
 
 
-def load(name: str):
-    """The stored executable ``name``, loaded and ready to call, or None (not stored, store off,
-    or unreadable: then a warning, and the caller compiles)."""
+def load(name: str, devices):
+    """The stored executable ``name``, loaded onto ``devices`` (the devices it was compiled
+    for, in order) and ready to call, or None (not stored, store off, or unreadable: then a
+    warning, and the caller compiles)."""
     file = path(name)
     if file is None or not file.exists():
         return None
@@ -124,7 +125,9 @@ def load(name: str):
     _prepare_runtime()
     try:
         payload, in_tree, out_tree = pickle.loads(file.read_bytes())
-        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+        return serialize_executable.deserialize_and_load(
+            payload, in_tree, out_tree, devices[0].client, list(devices)
+        )
     except Exception as e:  # a truncated, foreign or incompatible file: never trusted
         warnings.warn(f"{file}: not loadable ({type(e).__name__}: {e}); compiling", stacklevel=2)
         return None

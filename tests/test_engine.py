@@ -229,7 +229,7 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     # A damaged entry: a warning and None, so that the caller compiles.
     (tmp_path / f"{name}.exe").write_bytes(b"not an executable")
     with pytest.warns(UserWarning, match="not loadable"):
-        assert executables.load(name) is None
+        assert executables.load(name, devices) is None
 
 
 def test_executable_store_key_names_the_program_and_its_environment(monkeypatch):
@@ -299,12 +299,17 @@ def _spec_file(tmp_path) -> pathlib.Path:
 
 @pytest.mark.slow
 def test_device_count_invariance(reference, tmp_path, cache_env):
+    """4 devices give the bits of 1; so does a second process that loads the 4 per-device
+    executables from the executables store (each onto its own device)."""
     env = dict(cache_env, XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    out = _finish(_worker([_spec_file(tmp_path), tmp_path / "out", "--tile", TILE], env))
-    assert "devices 4" in out
-    ds = store.load(store.result_path(tmp_path / "out", "e2e", 4))
-    assert ds.attrs["n_devices"] == 4 and ds.attrs["chunk_size"] == 4 * TILE
-    assert_same_results(ds, reference)
+    env[executables.ENV] = str(tmp_path / "executables")
+    for name, program in (("out", "compiled"), ("again", "store")):
+        out = _finish(_worker([_spec_file(tmp_path), tmp_path / name, "--tile", TILE], env))
+        assert "devices 4" in out
+        ds = store.load(store.result_path(tmp_path / name, "e2e", 4))
+        assert ds.attrs["n_devices"] == 4 and ds.attrs["chunk_size"] == 4 * TILE
+        assert ds.attrs["program"] == program
+        assert_same_results(ds, reference)
 
 
 def _free_port() -> int:
