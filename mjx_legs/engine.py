@@ -367,9 +367,10 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     index = np.zeros(tile * (len(devices) if placement == "spmd" else 1), np.int64)
     args = _args(table, index)
     by_id = {d.id: d for d in devices}
+    targets = _targets(devices, placement)
     keys = _program_keys(robot, settings, tile, devices, placement)
     names = {}
-    for key, (ids, _) in zip(keys, _targets(devices, placement), strict=True):
+    for key, (ids, _) in zip(keys, targets, strict=True):
         if key not in _COMPILED:
             names[key] = _store_name(robot, settings, tile, placement, ids, args, by_id[ids[0]])
             exe = executables.load(names[key], [by_id[i] for i in ids])
@@ -378,7 +379,7 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     # Lower in this thread (the trace is shared), compile the missing ones in parallel.
     lowered = {}
     with _LOWERING:
-        for key, (_, where) in zip(keys, _targets(devices, placement), strict=True):
+        for key, (_, where) in zip(keys, targets, strict=True):
             if key not in _COMPILED:
                 lowered[key] = program(robot, settings).lower(*_place(args, where))
     workers = max(1, min(len(lowered), os.cpu_count() or 1))
@@ -475,11 +476,7 @@ def _series(parts, series, every) -> dict[str, np.ndarray]:
 @functools.lru_cache(maxsize=1)
 def code_hash() -> str:
     """Hash of the source of the modules that produce results (RESULT_MODULES)."""
-    h = hashlib.sha256()
-    pkg = pathlib.Path(mjx_legs.__file__).parent
-    for name in RESULT_MODULES:
-        h.update((pkg / f"{name}.py").read_bytes())
-    return h.hexdigest()[:16]
+    return executables.source_hash(RESULT_MODULES)
 
 
 def versions() -> dict[str, str]:

@@ -30,11 +30,12 @@ import json
 import os
 import pathlib
 import pickle
-import tempfile
 import warnings
 
 import jax
 import numpy as np
+
+from mjx_legs import store
 
 ENV = "MJX_LEGS_EXECUTABLES"
 SUBDIR = "mjx_legs-executables"
@@ -62,11 +63,11 @@ def directory() -> pathlib.Path | None:
     return pathlib.Path(cache) / SUBDIR if cache else None
 
 
-def source_hash() -> str:
-    """Hash of the source of SOURCE_MODULES."""
+def source_hash(modules: tuple[str, ...] = SOURCE_MODULES) -> str:
+    """16 hex digits hashing the source of the mjx_legs ``modules`` (by name)."""
     pkg = pathlib.Path(__file__).parent
     h = hashlib.sha256()
-    for name in SOURCE_MODULES:
+    for name in modules:
         h.update((pkg / f"{name}.py").read_bytes())
     return h.hexdigest()[:16]
 
@@ -146,13 +147,5 @@ def save(name: str, compiled) -> pathlib.Path | None:
     except Exception as e:  # some backends cannot serialize; running is unaffected
         warnings.warn(f"executable not stored ({type(e).__name__}: {e})", stacklevel=2)
         return None
-    file.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=file.parent, prefix=f".{file.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob)
-        os.replace(tmp, file)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
+    store.atomic_write(file, lambda tmp: pathlib.Path(tmp).write_bytes(blob))
     return file

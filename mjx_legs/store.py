@@ -90,7 +90,7 @@ def chunk_path(directory: pathlib.Path, index: int, key: str) -> pathlib.Path:
     return pathlib.Path(directory) / f"chunk-{index:0{CHUNK_DIGITS}d}-{key}.npz"
 
 
-def _atomic_write(path: pathlib.Path, write) -> None:
+def atomic_write(path: pathlib.Path, write) -> None:
     """Call ``write(tmp_path)``, fsync, then ``os.replace`` the temporary file onto ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -113,7 +113,7 @@ def write_chunk(path: pathlib.Path, chunk: dict[str, np.ndarray], key: str) -> N
         with open(tmp, "wb") as f:
             np.savez(f, key=np.array(key), **chunk)
 
-    _atomic_write(pathlib.Path(path), write)
+    atomic_write(pathlib.Path(path), write)
 
 
 def read_chunk(path: pathlib.Path) -> dict[str, np.ndarray]:
@@ -195,7 +195,7 @@ def write_dataset(ds: xr.Dataset, path: pathlib.Path) -> pathlib.Path:
         for name, var in ds.variables.items()
         if var.dtype.kind in "fiub" and var.ndim > 0
     }
-    _atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding))
+    atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding))
     return path
 
 

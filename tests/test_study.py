@@ -488,7 +488,7 @@ def test_atomic_chunk_write(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        store._atomic_write(tmp_path / "c" / "other.npz", fail)
+        store.atomic_write(tmp_path / "c" / "other.npz", fail)
     assert [p.name for p in path.parent.iterdir()] == [path.name]
 
 
