@@ -8,19 +8,21 @@ set -euo pipefail
 cd "$(dirname "$0")"
 
 find_python() {
-  for c in python3.12 python3.13 python3; do
+  # Python 3.12: the version the committed results and the version pins (constraints.txt) were
+  # made with. A pyenv shim may exist for a version it cannot run, so each candidate is run.
+  for c in python3.12 python3; do
     if command -v "$c" >/dev/null 2>&1 &&
-      "$c" -c 'import sys; sys.exit(not (3, 12) <= sys.version_info[:2] < (3, 14))' 2>/dev/null; then
+      "$c" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null; then
       echo "$c"; return
     fi
   done
   # pyenv installs without a global shim
   if command -v pyenv >/dev/null 2>&1; then
-    for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[23]\.' | sort -rV); do
+    for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.12\.' | sort -rV); do
       echo "env PYENV_VERSION=$v python3"; return
     done
   fi
-  echo "mjx_legs needs Python 3.12 or 3.13 (jax >= 0.11.2); none found" >&2
+  echo "mjx_legs needs Python 3.12 (jax >= 0.11.2); none found" >&2
   exit 1
 }
 
@@ -28,7 +30,7 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c 'import mjx_legs, pytest' 
   py=$(find_python)
   $py -m venv .venv
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e ".[test]"
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[test]"
 fi
 export PATH="$PWD/.venv/bin:$PATH"
 # MJX compiles each model shape once; keep compiled programs between runs.
