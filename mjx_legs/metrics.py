@@ -66,10 +66,13 @@ GAIT_CLASSES = (
 # (0.9 * cos 39 deg = 0.7); below it the pattern is "none".
 MIN_GAIT_SCORE = 0.7
 # A wave's per-neighbour lag must lie in [MIN_WAVE_LAG, pi - MIN_WAVE_LAG] (or its negative):
-# near 0 it is an in-phase pattern, near pi its direction is undefined (tripod/trot-like).
+# near 0 it is an in-phase pattern, near pi its direction is undefined (tripod/trot-like). The
+# lag is fitted over all of [0, pi] per direction; a direction whose best lag falls outside the
+# band is no wave (its score is -inf).
 MIN_WAVE_LAG = np.pi / 8
-# Grid points per wave direction for the lag fit: step (3 pi / 4) / 255 ~ 0.5 deg, so even the
-# 20-leg robot's pairs 9 legs apart are off by < 2.5 deg from the best lag.
+# Grid points per wave direction inside the band: step (3 pi / 4) / 255 ~ 0.5 deg, so even the
+# 20-leg robot's pairs 9 legs apart are off by < 2.5 deg from the best lag. The two edges [0,
+# MIN_WAVE_LAG) and (pi - MIN_WAVE_LAG, pi] get points at no coarser a step.
 N_LAG_GRID = 256
 
 
@@ -362,7 +365,7 @@ class GaitClass(NamedTuple):
 
     class_id: jax.Array  # () int32, index into GAIT_CLASSES
     score: jax.Array  # () best template score in [-1, 1] (even if below the threshold)
-    scores: jax.Array  # (len(GAIT_CLASSES),) per class; -inf where not applicable; [0] = threshold
+    scores: jax.Array  # (len(GAIT_CLASSES),); [0] = threshold; -inf: not applicable or no wave
     wave_lag: (
         jax.Array
     )  # () [rad] fitted lag of the better wave (theta_behind - theta_front); NaN < 6 legs
@@ -423,9 +426,12 @@ def classify_gait(
       - wave_forward / wave_backward (>= 6): phi = seg * lag on the left, seg * lag + c on the
         right (seg = 0 at the front). lag = theta_behind - theta_front per neighbour; lag > 0: each
         leg lags the leg behind it, the wave runs from the hind legs to the front ("forward",
-        millipede-like); lag < 0: "backward". |lag| is fitted on a grid over [min_wave_lag,
-        pi - min_wave_lag] (direction is undefined near 0 and pi), the contralateral offset c in
-        closed form.
+        millipede-like); lag < 0: "backward". |lag| is fitted on a grid over [0, pi] per
+        direction, the contralateral offset c in closed form. A direction counts only if its
+        best |lag| lies in [min_wave_lag, pi - min_wave_lag] (``n_lag_grid`` points there):
+        direction is undefined near 0 and pi, so a pattern that fits best there (in phase or
+        left-right alternating along each side, tripod/trot-like) is no wave, and that wave's
+        score is -inf. ``wave_lag`` is the better direction's best lag even then.
     The best class wins if its score > ``min_score``, otherwise "none" (class 0).
     """
     side, seg = _side_and_segment(n_legs)
@@ -443,12 +449,19 @@ def classify_gait(
 
     wave_lag = jnp.array(jnp.nan, jnp.float32)
     if n_legs >= 6:
-        lags = np.linspace(min_wave_lag, np.pi - min_wave_lag, n_lag_grid)
+        band = np.linspace(min_wave_lag, np.pi - min_wave_lag, n_lag_grid)
+        step = (np.pi - 2 * min_wave_lag) / max(n_lag_grid - 1, 1)
+        # [0, min_wave_lag) and its mirror (pi - min_wave_lag, pi]: the band's points unchanged.
+        edge = np.linspace(0.0, min_wave_lag, int(np.ceil(min_wave_lag / step)) + 1)[:-1]
+        lags = np.concatenate([edge, band, np.pi - edge[::-1]])
+        in_band = np.zeros(lags.size, bool)
+        in_band[edge.size : edge.size + n_lag_grid] = True
+        in_band = jnp.asarray(in_band)
         dseg = (seg[:, None] - seg[None, :]).astype(np.float64)
         same = jnp.asarray(side[:, None] == side[None, :])
         # pairs i < j on different sides have i left, j right: template = dseg * lag - c, and
         # max over c of Re(e^{ic} sum m e^{-i dseg lag}) is |sum m e^{-i dseg lag}|.
-        best = {}
+        best, fit = {}, {}
         for name, sign in (("wave_forward", 1.0), ("wave_backward", -1.0)):
             rot = np.exp(-1j * dseg[None] * (sign * lags)[:, None, None])  # (grid, L, L)
             rot = jnp.asarray(rot, jnp.complex64)
@@ -456,10 +469,12 @@ def classify_gait(
             ipsi = jnp.real(jnp.sum(jnp.where(same, terms, 0.0), axis=(1, 2)))
             contra = jnp.abs(jnp.sum(jnp.where(same, 0.0, terms), axis=(1, 2)))
             s = (ipsi + contra) / n_pairs
-            scores[name] = jnp.max(s)
-            best[name] = sign * jnp.asarray(lags, jnp.float32)[jnp.argmax(s)]
+            k = jnp.argmax(s)
+            fit[name] = s[k]
+            scores[name] = jnp.where(in_band[k], s[k], -jnp.inf)
+            best[name] = sign * jnp.asarray(lags, jnp.float32)[k]
         wave_lag = jnp.where(
-            scores["wave_forward"] >= scores["wave_backward"],
+            fit["wave_forward"] >= fit["wave_backward"],
             best["wave_forward"],
             best["wave_backward"],
         )
