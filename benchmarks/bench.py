@@ -65,7 +65,6 @@ from benchmarks import cpu_peer
 from mjx_legs import controller as ctl
 from mjx_legs import engine
 from mjx_legs import rollout as rl
-from mjx_legs.robots import load_robot
 
 # --- Constants ------------------------------------------------------------------------------
 # Default horizon of a trial [s]: throughput is steady state, so the horizon only has to make
@@ -303,7 +302,7 @@ _COMPILED: set[tuple] = set()
 def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True) -> tuple:
     """The arguments of a ``batch``-trial call: (params, keys), or for the "study" stage the
     engine's (params, seed, trial index); placed on the default device if ``device``."""
-    params = batched(rl.default_params(robot), batch)
+    params = batched(cpu_peer.peer_params(robot), batch)
     if stage == "study":
         args = (params, np.zeros(batch, np.uint32), np.arange(batch, dtype=np.uint32))
     else:
@@ -363,7 +362,7 @@ def compile_rollout(
     stage: "closed-loop", or "physics" (:func:`physics_rollout`). Thread-safe for distinct
     arguments: XLA compiles without the GIL, so ``compile_ahead`` runs several at once.
     """
-    robot = load_robot(n_legs)
+    robot = cpu_peer.load_robot(n_legs)
     if stage == "study":
         fn = engine.program(robot, settings)
     else:
@@ -482,7 +481,7 @@ def bench_mjx(
     row: dict = dict(engine="mjx", variant=variant, legs=n_legs, batch=batch, status="ok")
     try:
         c = compile_rollout(n_legs, settings, batch, precision, options, stage)
-        args = call_args(load_robot(n_legs), batch, stage)
+        args = call_args(cpu_peer.load_robot(n_legs), batch, stage)
         first, times, cores = time_calls(lambda: c.fn(*args), min_s)
     except Exception as e:  # XLA raises its runtime error type for memory exhaustion
         if not _is_oom(e):
@@ -538,8 +537,8 @@ def bench_peer(
     short horizon takes only tens of ms). ``"processes"``: one process per worker
     (:func:`cpu_peer.run_peer_processes`), PEER_PROCESS_REPS runs. The median run is reported.
     """
-    robot = load_robot(n_legs)
-    params = rl.default_params(robot)
+    robot = cpu_peer.load_robot(n_legs)
+    params = cpu_peer.peer_params(robot)
     if workers == "processes":
         runs = cpu_peer.run_peer_processes(
             n_legs, settings, params, range(trials), threads, PEER_PROCESS_REPS
@@ -583,7 +582,7 @@ def agreement(
     the max deviation over the first ``ticks`` ticks and over the whole horizon, and
     ``agree_ticks``, how many ticks all fields stay within AGREEMENT_ATOL.
     """
-    robot = load_robot(n_legs)
+    robot = cpu_peer.load_robot(n_legs)
     c = compile_rollout(n_legs, settings, 1, None, options)
     n_frames = max(1, min(ticks // settings.record_every, settings.n_records))
     out = []
@@ -591,7 +590,7 @@ def agreement(
         ("adaptive", ctl.default_params()),
         ("fixed", ctl.mode_params("fixed", alpha_fixed=CHECK_ALPHA)),
     ):
-        params = rl.default_params(robot, noise_std=0.0, controller=cp)
+        params = cpu_peer.peer_params(robot, noise_std=0.0, controller=cp)
         mjx_rec = jax.device_get(c.fn(batched(params, 1), trial_keys(1)))
         peer_rec = cpu_peer.run_peer(robot, settings, params, [0], 1).record
         row: dict = dict(legs=n_legs, mode=mode, ticks=n_frames * settings.record_every)

@@ -45,13 +45,30 @@ import numpy as np
 
 from mjx_legs import controller as ctl
 from mjx_legs import rollout as rl
-from mjx_legs.robots import Robot, load_robot
+from mjx_legs import sensing as sn
+from mjx_legs.robots import Robot
+from mjx_legs.robots import load_robot as _load_robot
 
 # The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), its
 # fastest, whatever the MJX settings say: on the 2-core CPU the 20-legged model stepped at
 # 9.9-13.6 K steps/s with auto against 9.1-9.3 K dense (mj_step, 4000 steps, two runs each).
 # The layout changes round-off only, so the trajectories still agree (BENCHMARKS.md).
 PEER_JACOBIAN = "auto"
+
+# The peer implements the as-written model (position servos; one load signal, clip(force /
+# weight per leg, 0, 1) + noise, for CPG and error): benchmarks time that model on both sides.
+PEER_BODY = "as_written"
+PEER_SENSING = sn.AS_WRITTEN
+
+
+def load_robot(n_legs: int) -> Robot:
+    """The peer's robot: the as-written body of ``n_legs`` legs."""
+    return _load_robot(n_legs, PEER_BODY)
+
+
+def peer_params(robot, **overrides):
+    """``rollout.default_params`` with the peer's (as-written) sensing."""
+    return rl.default_params(robot, sensing=PEER_SENSING, **overrides)
 
 
 def host_cores() -> int:
@@ -231,7 +248,7 @@ def run_peer(
     seeds = [int(s) for s in seeds]
     n, n_legs = len(seeds), robot.n_legs
     p = NpControllerParams.of(params.controller)
-    noise_std, load_unit = _scalar(params.noise_std), _scalar(params.load_unit)
+    noise_std, load_unit = _scalar(params.noise_std), _scalar(params.sensing.load_unit)
     amputation_time, lift = _scalar(params.amputation_time), _scalar(params.amputation_mode) < 0.5
     disabled = np.broadcast_to(np.asarray(params.disabled) > 0.5, (n_legs,))
     joint_jitter, yaw_jitter = _scalar(params.joint_jitter), _scalar(params.yaw_jitter)
@@ -253,6 +270,7 @@ def run_peer(
         up_z=np.zeros((n, T)),
         o=np.zeros((n, T, n_legs, 2)),
         alpha=np.zeros((n, T, n_legs)),
+        feedback=np.zeros((n, T, n_legs)),
         load=np.zeros((n, T, n_legs)),
         f_pred=np.zeros((n, T, n_legs)),
         error=np.zeros((n, T, n_legs)),
@@ -323,6 +341,7 @@ def run_peer(
                 rec["up_z"][sl, j] = xmat[:, 8]
                 rec["o"][sl, j] = legs.o
                 rec["alpha"][sl, j] = sig["alpha"]
+                rec["feedback"][sl, j] = load  # as-written sensing: one signal for both
                 rec["load"][sl, j] = load
                 rec["f_pred"][sl, j] = legs.f_pred
                 rec["error"][sl, j] = sig["error"]

@@ -41,9 +41,9 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smooth, solver, support
 
+from benchmarks import cpu_peer
 from benchmarks.bench import _ints, environment, time_calls
 from mjx_legs import rollout as rl
-from mjx_legs.robots import load_robot
 
 # Physics steps (dt 4.63 ms each: 0.46 s) from the jittered stand pose before timing: long
 # enough for the body to settle onto its feet, so the contacts and solver state are a
@@ -52,7 +52,7 @@ SETTLE_STEPS = 100
 
 # [rad] std of the initial joint offsets, as the study's default TrialParams.joint_jitter, so
 # the batch's trials are distinct states (an unbatched computation would time as one trial).
-JOINT_JITTER = float(rl.default_params(load_robot(4)).joint_jitter)
+JOINT_JITTER = float(cpu_peer.peer_params(cpu_peer.load_robot(4)).joint_jitter)
 
 # Stage applications per timed call: enough that one call's fixed cost (dispatch, moving the
 # batch of Data in and out) is small next to the stages, which the "loop" row then removes.
@@ -137,7 +137,7 @@ def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
     Every row also says whether the stages, run in order, gave exactly ``mjx.step``'s next
     state (``stages_compose``): if not, the split does not time what a step does.
     """
-    robot = load_robot(n_legs)
+    robot = cpu_peer.load_robot(n_legs)
     m = rl.physics_model(robot, rl.Settings(jacobian=jacobian))
     mx = mjx.put_model(m, device=jax.local_devices()[0])
     data, step = settled_batch(robot, mx, batch)
@@ -237,7 +237,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     args.robots = _ints(args.robots)
     for n in args.robots:
-        load_robot(n)  # a clear error for a robot that does not exist, before compiling
+        cpu_peer.load_robot(n)  # a clear error for a robot that does not exist, before compiling
     args.jacobian = args.jacobian.split(",")
     for j in args.jacobian:
         rl.Settings(jacobian=j)
@@ -254,7 +254,7 @@ def main(argv=None) -> list[dict]:
     rows: list[dict] = []
     for n in args.robots:
         for j in args.jacobian:
-            sparse = support.is_sparse(rl.physics_model(load_robot(n), rl.Settings()))
+            sparse = support.is_sparse(rl.physics_model(cpu_peer.load_robot(n), rl.Settings()))
             if j == "dense" and "auto" in args.jacobian and not sparse:
                 print(f"  {n:>2} legs: dense is what auto chose; not run twice")
                 continue

@@ -236,20 +236,21 @@ class LegSignals:
 
 
 def leg_step(
-    state: LegState, load: jax.Array, p: ControllerParams
+    state: LegState, feedback: jax.Array, load: jax.Array, p: ControllerParams
 ) -> tuple[LegState, jax.Array, LegSignals]:
     """One controller tick of one leg.
 
     Args:
       state: the leg's state at t.
-      load: () F(t), the noisy normalized foot load.
+      feedback: () F(t) as the CPG receives it (S = -F (cos a1, sin a2)).
+      load: () F(t) as the forward model's error receives it (e = |F' - F|).
       p: controller parameters.
     Returns:
       (state at t + 1, commands (3,) TC/CTr/FTi in [-1, 1] to apply until the next tick, signals).
     """
     alpha = alpha_of(state, p)
     e = prediction_error(state.f_pred, load, p.signed_error)
-    a, o = cpg_step(state.a, state.o, alpha, load, p.mi)
+    a, o = cpg_step(state.a, state.o, alpha, feedback, p.mi)
     psi, cmd = motor_commands(o, state.psi, p.lift_sign)
     # G(t) is read off the efference copy of the command just issued: it predicts F(t + 1).
     g = expected_contact(cmd[1], state.ctr_cmd)

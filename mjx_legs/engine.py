@@ -74,7 +74,7 @@ Memory: ``tile`` = largest power of two with ``tile * bytes_per_trial <= budget`
 device: ``GPU_MEMORY_FRACTION`` of the allocator's limit, ``CPU_MEMORY_BUDGET`` on CPU), capped
 by ``MAX_TILE`` and by the study size (next power of two >= N), at least ``MIN_TILE``.
 ``bytes_per_trial = record + metrics + physics`` with
-  record  = n_records * (4 * (5 + 7 L) + 2 L)  [+ 4 nq with record_qpos]  (the Record fields),
+  record  = n_records * (4 * (5 + 8 L) + 2 L)  [+ 4 nq with record_qpos]  (the Record fields),
   metrics = METRIC_COPIES * n_records * L * 8       (complex64 (T, L) phasor arrays)
             + WINDOW_COPIES * window * L^2 * 8    (the lock test's window of pair products),
   physics = PHYSICS_COPIES * bytes of one mjx.Data.
@@ -150,8 +150,8 @@ RESULT_MODULES = ("robots", "controller", "rollout", "metrics", "study")
 
 
 def record_bytes(n_legs: int, settings: ro.Settings, nq: int = 0) -> int:
-    """[bytes] one trial's Record: 5 + 7 L float32 and 2 L bool per record."""
-    per = 4 * (5 + 7 * n_legs) + 2 * n_legs + (4 * nq if settings.record_qpos else 0)
+    """[bytes] one trial's Record: 5 + 8 L float32 and 2 L bool per record."""
+    per = 4 * (5 + 8 * n_legs) + 2 * n_legs + (4 * nq if settings.record_qpos else 0)
     return settings.n_records * per
 
 
@@ -162,16 +162,16 @@ def metrics_bytes(n_legs: int, settings: ro.Settings) -> int:
 
 
 @functools.cache
-def data_bytes(robot: robots.Robot, settings: ro.Settings) -> int:
+def data_bytes(robot: robots.Robot | robots.RobotSet, settings: ro.Settings) -> int:
     """[bytes] one mjx.Data of the robot (shapes only, nothing is allocated)."""
     from mujoco import mjx
 
-    m = ro.physics_model(robot, settings)
+    m = ro.physics_model(robots.robot_set(robot).members[0], settings)
     shapes = jax.eval_shape(lambda: mjx.make_data(m))
     return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
 
 
-def bytes_per_trial(robot: robots.Robot, settings: ro.Settings) -> int:
+def bytes_per_trial(robot: robots.Robot | robots.RobotSet, settings: ro.Settings) -> int:
     """[bytes] estimated device memory of one trial in the program (module docstring)."""
     rec = record_bytes(robot.n_legs, settings, robot.mj_model.nq)
     return (
@@ -189,7 +189,7 @@ def device_budget(device) -> int:
 
 
 def choose_tile(
-    robot: robots.Robot,
+    robot: robots.Robot | robots.RobotSet,
     settings: ro.Settings,
     n_trials: int,
     device,
@@ -271,7 +271,7 @@ def _check_option(name: str, value, lo: int = 1) -> None:
 
 
 def make_plan(
-    robot: robots.Robot,
+    robot: robots.Robot | robots.RobotSet,
     settings: ro.Settings,
     n_trials: int,
     devices: Sequence,
@@ -295,7 +295,7 @@ def make_plan(
 
 
 @functools.cache
-def program(robot: robots.Robot, settings: ro.Settings):
+def program(robot: robots.Robot | robots.RobotSet, settings: ro.Settings):
     """``jit(vmap(trial))``: (TrialParams (n,), seed (n,), index (n,)) -> (metrics, Record).
 
     seed and index of each trial are its study's seed and its index in that study (the
@@ -494,7 +494,7 @@ def versions() -> dict[str, str]:
 
 def run_key(
     study: st.Study | Sequence[st.Study],
-    robot: robots.Robot,
+    robot: robots.Robot | robots.RobotSet,
     plan: Plan,
     devices,
     placement: str,
@@ -755,7 +755,7 @@ class _Run:
 
     def _state(self, job: _Job):
         """(robot, plan, run key, results paths, chunk dir, chunks this process must run)."""
-        robot = robots.load_robot(job.n_legs)
+        robot = robots.load_set(job.n_legs, job.table.bodies)
         opts = dict(self.plan_options)
         if isinstance(opts["tile"], Mapping):
             opts["tile"] = opts["tile"].get(robot.n_legs)

@@ -29,41 +29,18 @@ import numpy as np
 
 MODELS_DIR = pathlib.Path(__file__).resolve().parent.parent / "models"
 
-# --- Reference geometry (SPEC §2) [m, kg] -------------------------------------------------
+# --- Geometry shared by every body variant [m] ---------------------------------------------
 SEGMENT_SIZE = (0.31, 0.22, 0.12)  # length, width, height (height reduced, see module doc)
-SEGMENT_MASS = 3.0
 SEGMENT_GAP = 0.04  # free space between neighbouring boxes, where the passive joint sits
 COXA, FEMUR, TIBIA = 0.043, 0.074, 0.142  # link lengths
 COXA_RADIUS, FEMUR_RADIUS, TIBIA_RADIUS = 0.021, 0.019, 0.016
 FOOT_RADIUS = 0.019
-# 1 kg per leg, split by link length (the foot is a small point mass at the tip).
-COXA_MASS, FEMUR_MASS, TIBIA_MASS, FOOT_MASS = 0.15, 0.30, 0.45, 0.10
 TOUCH_SITE_RADIUS = 1.5 * FOOT_RADIUS  # the touch sensor reads contacts inside this sphere
 
-# --- Joint ranges of the reference robot (SPEC §1) [deg] ----------------------------------
+# --- Joint ranges of the reference robot [deg] --------------------------------------------
 TC_RANGE = (-70.0, 70.0)
 CTR_RANGE = (-75.0, 75.0)
 FTI_RANGE = (20.0, 130.0)
-
-# --- Passive body joints ------------------------------------------------------------------
-BODY_JOINT_RANGE = 0.3  # [rad], SPEC §2
-# Not given by the study: a soft spring keeps the chain straight when unloaded, damping
-# removes the ringing of a 3 kg box on a spring. Chosen so a segment sags < 0.05 rad.
-BODY_JOINT_STIFFNESS = 30.0  # [N m / rad]
-BODY_JOINT_DAMPING = 2.0  # [N m s / rad]
-
-# --- Servos -------------------------------------------------------------------------------
-# "Strong position servos" (SPEC §2). kp: a stance leg carrying a third of the 6-legged
-# robot's weight deflects about 0.03 rad. Joint damping (integrated implicitly by MuJoCo)
-# gives a damping ratio near 0.7; armature keeps the stiff servo stable at dt = 4.6 ms.
-# The torque limit is about 4x what a stance leg needs to carry its share of the weight
-# (2.6 N m on CTr). With 30 N m the commanded 30-degree CTr steps at swing onset kicked the
-# whole robot off the ground (body height 0.10-0.25 m, feet loaded in only a third of the
-# commanded stance); 10 N m keeps it walking rather than hopping (measured on 6 legs, 30 s).
-SERVO_KP = 100.0  # [N m / rad]
-SERVO_FORCE_LIMIT = 10.0  # [N m]
-LEG_JOINT_DAMPING = 2.0  # [N m s / rad]
-LEG_JOINT_ARMATURE = 0.01  # [kg m^2]
 
 # --- Neutral (stance) posture used as the initial pose [rad] -------------------------------
 # The posture the controller commands at its start (o = 0: TC 0, CTr and FTi in stance).
@@ -72,7 +49,107 @@ NEUTRAL_CTR = math.radians(-30.0)
 NEUTRAL_FTI = math.radians(64.0)
 
 FLOOR_FRICTION = 1.0
-TIMESTEP = 1.0 / 216.0  # [s] 8 physics steps per 27 Hz controller step (settings may change it)
+TIMESTEP = 1.0 / 216.0  # [s] written into the MJCF; rollout.Settings sets the one used
+SERVO_KINDS = ("position", "velocity")
+
+
+@dataclasses.dataclass(frozen=True)
+class Body:
+    """The physical parameters that differ between body variants (docs/model.md: sources).
+
+    Every variant has the same kinematic tree, joints, actuators and sensors, so variants of
+    one leg count differ only in numbers and run side by side in one compiled program
+    (:func:`mjx_legs.rollout.make_rollout` with a :class:`RobotSet`).
+
+    Masses [kg]: segment (box), shoulder (a link rigidly fixed to the segment at each leg,
+    ``shoulder_length`` [m] long, which moves the leg outward), coxa, femur, tibia, foot.
+    servo: "position" (MuJoCo position servo: ``kp`` [N m/rad], torque limit ``force_limit``
+    [N m], joint damping ``leg_damping`` [N m s/rad]) or "velocity" (the lab's velocity servo:
+    commanded velocity ``max_vel / 2 * (target - angle)`` [rad/s], clipped to ``max_vel``,
+    tracked with gain ``vel_gain`` [N m s/rad] and at most ``power * tanh(|e| + damp)`` [N m],
+    e = the angle error over half the joint range; ``damp`` per joint TC, CTr, FTi).
+    foot_timeconst: MuJoCo solref time constant [s] of foot contacts (0.02: MuJoCo's default,
+    stiff; larger: softer). body_stiffness [N m/rad], body_damping [N m s/rad], body_range
+    [rad]: the passive inter-segment joints.
+    """
+
+    segment_mass: float = 3.0
+    shoulder_mass: float = 0.0
+    shoulder_length: float = 0.0
+    coxa_mass: float = 0.15
+    femur_mass: float = 0.30
+    tibia_mass: float = 0.45
+    foot_mass: float = 0.10
+    servo: str = "position"
+    kp: float = 100.0
+    force_limit: float = 10.0
+    leg_damping: float = 2.0
+    leg_armature: float = 0.01
+    max_vel: float = 10.0
+    power: float = 10.0
+    damp: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel_gain: float = 20.0
+    foot_timeconst: float = 0.02
+    body_stiffness: float = 30.0
+    body_damping: float = 2.0
+    body_range: float = 0.3
+
+    def __post_init__(self):
+        if self.servo not in SERVO_KINDS:
+            raise ValueError(f"servo must be one of {SERVO_KINDS}, got {self.servo!r}")
+
+
+# The body as first written here: ~1 kg legs, stiff MuJoCo contacts, position servos (kp 100,
+# 10 N m), soft passive body joints (30 N m/rad, +-0.3 rad).
+AS_WRITTEN_BODY = Body()
+
+# The lab's earlier robot code (utils/sim_robots/millipede/millipede.cpp in gorobots_edu):
+# 0.95 kg shoulder, coxa, second (femur) and tibia links (the shoulder fixed to the trunk,
+# 4.5/43 x 0.53 m long), 0.2 kg feet; OneAxisServoVel servos (maxVel 1.7 x 1.961 pi rad/s,
+# gain maxVel / 2, power 10 x 1.962 / (0.035 x 2.2) x coxa length x trunk mass = 163 N m,
+# damping 0 on TC and CTr, 0.01 on FTi); soft contacts (about 2000 N/m); the inter-segment
+# universal joint held at 0 by a 100 N m velocity servo, i.e. nearly rigid.
+_LAB_LINK_MASS = (5.758 / 2.2 - 1.0) * 14.80 / 24 * 19 / 20  # 0.95 kg (millipede.cpp)
+LAB_CONTACT_STIFFNESS = 2000.0  # [N/m] soft foot and ground contacts
+LAB_BODY = Body(
+    shoulder_mass=round(_LAB_LINK_MASS, 3),
+    shoulder_length=round(4.5 / 43 * 0.53, 4),
+    coxa_mass=round(_LAB_LINK_MASS, 3),
+    femur_mass=round(_LAB_LINK_MASS, 3),
+    tibia_mass=round(_LAB_LINK_MASS, 3),
+    foot_mass=0.2,
+    servo="velocity",
+    max_vel=round(1.7 * 1.961 * math.pi, 3),
+    power=round(10 * 1.962 / (0.035 * 2.2) * (3.5 / 43 * 0.53) * 14.80, 1),
+    damp=(0.0, 0.0, 0.01),
+    leg_damping=0.0,  # the lab's joints have no damping of their own
+    # Calibrated (calibrate_foot_timeconst) so a standing 6-legged lab robot presses each
+    # foot in by its load / LAB_CONTACT_STIFFNESS.
+    foot_timeconst=0.153,
+    body_stiffness=700.0,
+    body_damping=10.0,
+    body_range=0.03,
+)
+
+# Body ingredients: each is a group of LAB_BODY's fields that can replace AS_WRITTEN_BODY's.
+BODY_INGREDIENTS = {
+    "legs": ("shoulder_mass", "shoulder_length", "coxa_mass", "femur_mass", "tibia_mass",
+             "foot_mass"),
+    "servo": ("servo", "max_vel", "power", "damp", "vel_gain", "leg_damping"),
+    "contact": ("foot_timeconst",),
+    "body_joint": ("body_stiffness", "body_damping", "body_range"),
+}  # fmt: skip
+
+
+def body_of(ingredients: frozenset[str] | set[str]) -> Body:
+    """AS_WRITTEN_BODY with the lab's values of the named BODY_INGREDIENTS."""
+    unknown = set(ingredients) - set(BODY_INGREDIENTS)
+    if unknown:
+        raise ValueError(
+            f"unknown body ingredient {sorted(unknown)[0]!r}; allowed: {', '.join(BODY_INGREDIENTS)}"
+        )
+    fields = {f: getattr(LAB_BODY, f) for i in ingredients for f in BODY_INGREDIENTS[i]}
+    return dataclasses.replace(AS_WRITTEN_BODY, **fields)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,30 +230,50 @@ def _f(*xs: float) -> str:
     return " ".join(f"{x:.6g}" for x in xs)
 
 
-def _leg_xml(name: str, x: float, side: int, indent: str) -> str:
+def _leg_xml(name: str, x: float, side: int, indent: str, body: Body) -> str:
     """One leg attached at ``x`` on the side ``side`` (+1 left, -1 right) of a segment."""
     w = SEGMENT_SIZE[1] / 2
     s = side
     i = indent
+    sh = body.shoulder_length
+    # The shoulder is rigid with the segment: it moves the leg outward, and its mass is in
+    # the segment's inertial (segment_inertial). Drawn as a sphere of one size in every
+    # variant, so that variants share one model structure.
+    shoulder = f'{i}<geom class="limb" type="sphere" pos="{_f(x, s * (w + sh / 2), 0)}" size="{COXA_RADIUS}" mass="0"/>\n'
     # Axes are mirrored so that each joint's positive direction means the same on both sides.
-    return f"""{i}<body name="{name}_coxa" pos="{_f(x, s * w, 0)}">
-{i}  <joint name="{name}_TC" class="leg" axis="{_f(0, 0, -s)}"/>
-{i}  <geom class="limb" fromto="{_f(0, 0, 0, 0, s * COXA, 0)}" size="{COXA_RADIUS}" mass="{COXA_MASS}"/>
+    return (
+        shoulder
+        + f"""{i}<body name="{name}_coxa" pos="{_f(x, s * (w + sh), 0)}">
+{i}  <joint name="{name}_TC" class="leg" axis="{_f(0, 0, -s)}" range="{_f(*np.radians(TC_RANGE))}"/>
+{i}  <geom class="limb" fromto="{_f(0, 0, 0, 0, s * COXA, 0)}" size="{COXA_RADIUS}" mass="{body.coxa_mass}"/>
 {i}  <body name="{name}_femur" pos="{_f(0, s * COXA, 0)}">
-{i}    <joint name="{name}_CTr" class="leg" axis="{_f(s, 0, 0)}"/>
-{i}    <geom class="limb" fromto="{_f(0, 0, 0, 0, s * FEMUR, 0)}" size="{FEMUR_RADIUS}" mass="{FEMUR_MASS}"/>
+{i}    <joint name="{name}_CTr" class="leg" axis="{_f(s, 0, 0)}" range="{_f(*np.radians(CTR_RANGE))}"/>
+{i}    <geom class="limb" fromto="{_f(0, 0, 0, 0, s * FEMUR, 0)}" size="{FEMUR_RADIUS}" mass="{body.femur_mass}"/>
 {i}    <body name="{name}_tibia" pos="{_f(0, s * FEMUR, 0)}">
-{i}      <joint name="{name}_FTi" class="leg" axis="{_f(-s, 0, 0)}"/>
-{i}      <geom class="limb" fromto="{_f(0, 0, 0, 0, s * TIBIA, 0)}" size="{TIBIA_RADIUS}" mass="{TIBIA_MASS}"/>
-{i}      <geom name="{name}_foot" class="foot" pos="{_f(0, s * TIBIA, 0)}" size="{FOOT_RADIUS}" mass="{FOOT_MASS}"/>
+{i}      <joint name="{name}_FTi" class="leg" axis="{_f(-s, 0, 0)}" range="{_f(*np.radians(FTI_RANGE))}"/>
+{i}      <geom class="limb" fromto="{_f(0, 0, 0, 0, s * TIBIA, 0)}" size="{TIBIA_RADIUS}" mass="{body.tibia_mass}"/>
+{i}      <geom name="{name}_foot" class="foot" pos="{_f(0, s * TIBIA, 0)}" size="{FOOT_RADIUS}" mass="{body.foot_mass}"/>
 {i}      <site name="{name}_foot" pos="{_f(0, s * TIBIA, 0)}" size="{TOUCH_SITE_RADIUS}"/>
 {i}    </body>
 {i}  </body>
 {i}</body>
 """
+    )
 
 
-def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int) -> str:
+def segment_inertia(body: Body, xs: list[float]) -> np.ndarray:
+    """(3,) [kg m^2] principal inertia of a segment: the box plus its shoulders (point masses at
+    their centres, one pair at each x of ``xs``). Symmetric, so the axes are the segment's."""
+    lx, ly, lz = SEGMENT_SIZE
+    m = body.segment_mass
+    box = m / 12 * np.array([ly**2 + lz**2, lx**2 + lz**2, lx**2 + ly**2])
+    y = SEGMENT_SIZE[1] / 2 + body.shoulder_length / 2
+    ms = body.shoulder_mass
+    pts = sum(2 * ms * np.array([y**2, x**2, x**2 + y**2]) for x in xs)
+    return box + pts
+
+
+def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int, body: Body) -> str:
     """Segment ``seg`` (0 = front) as a body, with its legs and its children in the chain.
 
     The tree is rooted at the middle segment and grows forward and backward from it, which
@@ -197,70 +294,96 @@ def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int) -> str:
             f'{i}  <joint name="seg{seg}_pitch" class="body" pos="{_f(jx, 0, 0)}" axis="0 1 0"/>\n'
             f'{i}  <joint name="seg{seg}_yaw" class="body" pos="{_f(jx, 0, 0)}" axis="0 0 1"/>\n'
         )
-    out = head + f'{i}  <geom name="seg{seg}" class="segment"/>\n'
-    if parent is None:
-        out += f'{i}  <site name="imu" pos="0 0 0" size="0.01"/>\n'
     if lay.pairs_per_segment == 1:
         xs = [0.0]
     else:
         xs = [length / 4, -length / 4]
+    inertia = segment_inertia(body, xs)
+    out = head + (
+        f'{i}  <inertial pos="0 0 0" mass="{body.segment_mass + 2 * len(xs) * body.shoulder_mass:.6g}" '
+        f'diaginertia="{_f(*inertia)}"/>\n{i}  <geom name="seg{seg}" class="segment"/>\n'
+    )
+    if parent is None:
+        out += f'{i}  <site name="imu" pos="0 0 0" size="0.01"/>\n'
     for p, x in enumerate(xs):
         leg = seg * lay.pairs_per_segment + p + 1
-        out += _leg_xml(f"L{leg}", x, +1, i + "  ")
-        out += _leg_xml(f"R{leg}", x, -1, i + "  ")
+        out += _leg_xml(f"L{leg}", x, +1, i + "  ", body)
+        out += _leg_xml(f"R{leg}", x, -1, i + "  ", body)
     children = []
     if seg <= root and seg - 1 >= 0:
         children.append(seg - 1)
     if seg >= root and seg + 1 < lay.n_segments:
         children.append(seg + 1)
     for c in children:
-        out += _segment_xml(lay, c, seg, depth + 1)
+        out += _segment_xml(lay, c, seg, depth + 1, body)
     return out + f"{i}</body>\n"
 
 
-def _xml(lay: Layout, key_qpos: np.ndarray | None) -> str:
+# Every servo is a MuJoCo "general" actuator with fixed gain and affine bias, so position and
+# velocity servos share one model structure. Position: ctrl = target angle, force = kp (ctrl -
+# angle). Velocity: ctrl = a torque the rollout computes every physics step (servo_torque),
+# and the servo's velocity gain is joint damping, which MuJoCo's Euler integrator treats
+# implicitly: a gain stiff enough to mimic the lab's velocity motor stays stable.
+VELOCITY_FORCE_RANGE = 1e4  # [N m] no clamp by MuJoCo: servo_torque applies the limit
+
+
+def _actuator_defaults(body: Body) -> str:
+    if body.servo == "position":
+        gain, bias, limit = f"{body.kp}", f"0 {-body.kp} 0", body.force_limit
+    else:
+        gain, bias, limit = "1", "0 0 0", VELOCITY_FORCE_RANGE
+    return (
+        f'<general gaintype="fixed" biastype="affine" gainprm="{gain}" biasprm="{bias}" '
+        f'ctrllimited="false" forcerange="{_f(-limit, limit)}"/>'
+    )
+
+
+def leg_joint_damping(body: Body) -> float:
+    """[N m s/rad] damping of each leg joint: friction-like damping plus a velocity servo's gain."""
+    return body.leg_damping + (body.vel_gain if body.servo == "velocity" else 0.0)
+
+
+def _xml(lay: Layout, key_qpos: np.ndarray | None, body: Body, variant: str) -> str:
     half = [v / 2 for v in SEGMENT_SIZE]
     names = leg_names(lay.n_legs)
-    tc, ctr, fti = (np.radians(r) for r in (TC_RANGE, CTR_RANGE, FTI_RANGE))
-    body = _segment_xml(lay, lay.n_segments // 2, None, 2)
+    root = _segment_xml(lay, lay.n_segments // 2, None, 2, body)
     acts = "".join(
-        f'    <position name="{n}_{j}" joint="{n}_{j}" ctrlrange="{_f(*rng)}"/>\n'
-        for n in names
-        for j, rng in (("TC", tc), ("CTr", ctr), ("FTi", fti))
+        f'    <general name="{n}_{j}" joint="{n}_{j}"/>\n' for n in names for j in JOINTS
     )
     sensors = "".join(f'    <touch name="{n}_touch" site="{n}_foot"/>\n' for n in names)
     key = ""
     if key_qpos is not None:
         key = f'  <keyframe>\n    <key name="stand" qpos="{_f(*key_qpos)}"/>\n  </keyframe>\n'
-    return f"""<!-- Generated by mjx_legs.robots (do not edit): {lay.n_legs} legs, {lay.n_segments} segments x {lay.pairs_per_segment} pair(s). -->
+    return f"""<!-- Generated by mjx_legs.robots (do not edit): {lay.n_legs} legs, {lay.n_segments} segments x {lay.pairs_per_segment} pair(s), body "{variant}". -->
 <mujoco model="legs{lay.n_legs}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP:.10g}" iterations="3" ls_iterations="6" solver="Newton" cone="pyramidal"/>
   <default>
     <geom contype="0" conaffinity="0" rgba="0.55 0.6 0.7 1"/>
     <default class="segment">
-      <geom type="box" size="{_f(*half)}" mass="{SEGMENT_MASS}" contype="1" rgba="0.3 0.45 0.7 1"/>
+      <geom type="box" size="{_f(*half)}" mass="{body.segment_mass}" contype="1" rgba="0.3 0.45 0.7 1"/>
     </default>
     <default class="limb">
       <geom type="capsule"/>
     </default>
     <default class="foot">
-      <geom type="sphere" contype="1" rgba="0.9 0.6 0.2 1"/>
+      <!-- priority 1: foot contacts use the foot's solref alone (not a mix with the floor's). -->
+      <geom type="sphere" contype="1" priority="1" solref="{body.foot_timeconst:.6g} 1" rgba="0.9 0.6 0.2 1"/>
     </default>
     <default class="leg">
-      <!-- Leg joints carry no limit constraint: the servo's clamped ctrlrange keeps them in range. -->
-      <joint type="hinge" damping="{LEG_JOINT_DAMPING}" armature="{LEG_JOINT_ARMATURE}"/>
+      <!-- Leg joints carry no limit constraint: the servo's command range keeps them in range. -->
+      <joint type="hinge" limited="false" damping="{leg_joint_damping(body):.6g}" armature="{body.leg_armature}"/>
     </default>
     <default class="body">
-      <joint type="hinge" range="{_f(-BODY_JOINT_RANGE, BODY_JOINT_RANGE)}" stiffness="{BODY_JOINT_STIFFNESS}" damping="{BODY_JOINT_DAMPING}"/>
+      <joint type="hinge" range="{_f(-body.body_range, body.body_range)}" stiffness="{body.body_stiffness}" damping="{body.body_damping}"/>
     </default>
-    <position kp="{SERVO_KP}" forcerange="{_f(-SERVO_FORCE_LIMIT, SERVO_FORCE_LIMIT)}"/>
+    {_actuator_defaults(body)}
     <site type="sphere" rgba="0 0 0 0"/>
   </default>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" conaffinity="1" friction="{FLOOR_FRICTION} 0.005 0.0001" rgba="0.8 0.8 0.8 1"/>
-{body}  </worldbody>
+{root}  </worldbody>
   <actuator>
 {acts}  </actuator>
   <sensor>
@@ -269,16 +392,56 @@ def _xml(lay: Layout, key_qpos: np.ndarray | None) -> str:
 """
 
 
+def servo_command(
+    body: Body, ranges: np.ndarray, target: np.ndarray, q: np.ndarray, qd: np.ndarray
+) -> np.ndarray:
+    """Host-side (numpy) actuator commands of leg servos, for the C engine.
+
+    target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; ranges: (3, 2) [rad].
+    A position servo takes the target angle; the lab's velocity servo a torque (the law of
+    :func:`mjx_legs.rollout.servo_torque`, which the tests check against this one).
+    """
+    target = np.broadcast_to(np.asarray(target, float), np.shape(q))
+    if body.servo == "position":
+        return target.copy()
+    span = ranges[:, 1] - ranges[:, 0]
+    err = target - q
+    v = np.clip(0.5 * body.max_vel * err, -body.max_vel, body.max_vel)
+    limit = body.power * np.tanh(np.abs(2.0 * err / span) + np.asarray(body.damp))
+    return np.clip(body.vel_gain * (v - qd), -limit, limit) + body.vel_gain * qd
+
+
+def hold(m: mujoco.MjModel, d: mujoco.MjData, robot: Robot, target: np.ndarray, seconds: float):
+    """Step the C engine for ``seconds`` with every leg's servos holding ``target`` (3,) [rad]."""
+    for _ in range(int(round(seconds / m.opt.timestep))):
+        d.ctrl[robot.leg_actuators] = servo_command(
+            robot.spec, robot.joint_ranges, target, d.qpos[robot.leg_qpos_adr],
+            d.qvel[robot.leg_dof_adr],
+        )  # fmt: skip
+        mujoco.mj_step(m, d)
+
+
+# Feet of a soft-contact body sink into the floor under load; a robot whose root settles this
+# much [m] below the touching height starts at its settled height instead (no drop at t = 0).
+SETTLE_MIN = 0.002
+SETTLE_S = 2.0  # [s] of holding the stance posture to find the settled height
+
+
 def neutral_joint_angles() -> np.ndarray:
     """(3,) [rad] TC, CTr, FTi of the neutral stance posture."""
     return np.array([NEUTRAL_TC, NEUTRAL_CTR, NEUTRAL_FTI])
 
 
-def generate_mjcf(n_legs: int, pairs_per_segment: int | None = None) -> str:
-    """The MJCF text of an ``n_legs`` robot standing in its neutral posture (keyframe "stand")."""
+def generate_mjcf(
+    n_legs: int, body: str | None = None, pairs_per_segment: int | None = None
+) -> str:
+    """The MJCF text of an ``n_legs`` robot with body variant ``body`` (see :func:`parse_body`;
+    default DEFAULT_BODY), standing in its neutral posture (keyframe "stand")."""
+    body = body or DEFAULT_BODY
     lay = layout(n_legs, pairs_per_segment)
+    spec = parse_body(body)
     # Build once without a keyframe to find the root height that puts the feet on the floor.
-    m = mujoco.MjModel.from_xml_string(_xml(lay, None))
+    m = mujoco.MjModel.from_xml_string(_xml(lay, None, spec, body))
     d = mujoco.MjData(m)
     qpos = m.qpos0.copy()
     idx = _leg_qpos_adr(m, leg_names(n_legs))
@@ -289,7 +452,15 @@ def generate_mjcf(n_legs: int, pairs_per_segment: int | None = None) -> str:
     lowest = float(np.min(d.geom_xpos[feet, 2]))
     # Feet start just touching the floor (1 mm above, so the first step settles them gently).
     qpos[2] = -lowest + FOOT_RADIUS + 1e-3
-    return _xml(lay, qpos)
+    # On soft contacts, at the height where the standing robot settles.
+    robot = Robot(n_legs, _xml(lay, qpos, spec, body), body)
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    hold(m, d, robot, neutral_joint_angles(), SETTLE_S)
+    if qpos[2] - d.qpos[2] > SETTLE_MIN:
+        qpos[2] = round(float(d.qpos[2]), 4)
+    return _xml(lay, qpos, spec, body)
 
 
 def _leg_qpos_adr(m: mujoco.MjModel, names: tuple[str, ...]) -> np.ndarray:
@@ -308,19 +479,70 @@ def _leg_qpos_adr(m: mujoco.MjModel, names: tuple[str, ...]) -> np.ndarray:
 JOINTS = ("TC", "CTr", "FTi")
 STUDY_ROBOTS = (4, 6, 8, 20)
 
+# --- Body variants by name ------------------------------------------------------------------
+# "as_written" or "lab", optionally followed by "+ingredient" (take the lab's value) or
+# "-ingredient" (keep the as-written value) terms, e.g. "as_written+servo", "lab-contact".
+BODY_BASES = {"as_written": frozenset(), "lab": frozenset(BODY_INGREDIENTS)}
+# The default body, chosen by the rule in docs/model.md (the study's text first, the lab's
+# code second): the lab's body, except the inter-segment joint, which the study describes
+# as passive with about +-0.3 rad of travel (the lab's code holds it nearly rigid).
+DEFAULT_BODY = "lab-body_joint"
+# Written to models/ (a test checks they match): the default there, the others below it.
+COMMITTED_BODIES = (DEFAULT_BODY, "as_written", "lab")
 
-def model_path(n_legs: int) -> pathlib.Path:
-    return MODELS_DIR / f"legs{n_legs}.xml"
+
+def body_ingredients(name: str) -> frozenset[str]:
+    """The lab ingredients of a body variant name (raises ValueError naming what is wrong)."""
+    import re
+
+    parts = re.split(r"([+-])", str(name))
+    base, terms = parts[0], list(zip(parts[1::2], parts[2::2], strict=True))
+    if base not in BODY_BASES:
+        raise ValueError(
+            f"unknown body {name!r}: it must start with one of {', '.join(BODY_BASES)}, "
+            f"optionally followed by +ingredient or -ingredient ({', '.join(BODY_INGREDIENTS)})"
+        )
+    out = set(BODY_BASES[base])
+    for sign, ingredient in terms:
+        if ingredient not in BODY_INGREDIENTS:
+            raise ValueError(
+                f"unknown body ingredient {ingredient!r} in {name!r}; allowed: "
+                f"{', '.join(BODY_INGREDIENTS)}"
+            )
+        (out.add if sign == "+" else out.discard)(ingredient)
+    return frozenset(out)
+
+
+def body_name(ingredients: frozenset[str] | set[str]) -> str:
+    """The canonical name of a set of body ingredients: the shorter of "as_written+..." and
+    "lab-..." (ingredients in BODY_INGREDIENTS order), so equal bodies share one name."""
+    on = [i for i in BODY_INGREDIENTS if i in ingredients]
+    off = [i for i in BODY_INGREDIENTS if i not in ingredients]
+    plus = "as_written" + "".join(f"+{i}" for i in on)
+    minus = "lab" + "".join(f"-{i}" for i in off)
+    return minus if len(off) < len(on) else plus
+
+
+def parse_body(name: str) -> Body:
+    """The :class:`Body` of a variant name such as "lab", "as_written+servo" or "lab-contact"."""
+    return body_of(body_ingredients(name))
+
+
+def model_path(n_legs: int, body: str = DEFAULT_BODY) -> pathlib.Path:
+    sub = MODELS_DIR if body == DEFAULT_BODY else MODELS_DIR / body
+    return sub / f"legs{n_legs}.xml"
 
 
 def write_models(directory: pathlib.Path = MODELS_DIR) -> list[pathlib.Path]:
-    """Regenerate the committed models of the study's robots."""
-    directory.mkdir(parents=True, exist_ok=True)
+    """Regenerate the committed models: the default body in ``directory``, others below it."""
     paths = []
-    for n in STUDY_ROBOTS:
-        p = directory / f"legs{n}.xml"
-        p.write_text(generate_mjcf(n))
-        paths.append(p)
+    for body in COMMITTED_BODIES:
+        sub = directory if body == DEFAULT_BODY else directory / body
+        sub.mkdir(parents=True, exist_ok=True)
+        for n in STUDY_ROBOTS:
+            p = sub / f"legs{n}.xml"
+            p.write_text(generate_mjcf(n, body))
+            paths.append(p)
     return paths
 
 
@@ -334,14 +556,20 @@ class Robot:
     """A robot, its MJCF and the ids the controller needs, resolved once on the host.
 
     Hashable and static: it may be closed over by jitted code. Arrays are numpy.
+    body: the body variant's name (:func:`parse_body`).
     """
 
     n_legs: int
     xml: str = dataclasses.field(repr=False)
+    body: str = DEFAULT_BODY
 
     @property
     def leg_names(self) -> tuple[str, ...]:
         return leg_names(self.n_legs)
+
+    @functools.cached_property
+    def spec(self) -> Body:
+        return parse_body(self.body)
 
     @functools.cached_property
     def mj_model(self) -> mujoco.MjModel:
@@ -355,6 +583,18 @@ class Robot:
     def leg_qpos_adr(self) -> np.ndarray:
         """(L, 3) qpos addresses of each leg's TC, CTr, FTi."""
         return _leg_qpos_adr(self.mj_model, self.leg_names)
+
+    @functools.cached_property
+    def leg_dof_adr(self) -> np.ndarray:
+        """(L, 3) qvel addresses of each leg's TC, CTr, FTi."""
+        m = self.mj_model
+        return np.array(
+            [
+                [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_{j}")]
+                 for j in JOINTS]
+                for n in self.leg_names
+            ]
+        )  # fmt: skip
 
     @functools.cached_property
     def leg_actuators(self) -> np.ndarray:
@@ -404,25 +644,115 @@ class Robot:
 
     @property
     def weight_per_leg(self) -> float:
-        """[N] the robot's weight shared equally by all legs: the unit of foot load F."""
+        """[N] the robot's weight shared equally by all legs."""
         return self.total_mass * float(-self.mj_model.opt.gravity[2]) / self.n_legs
 
     @functools.cached_property
     def joint_ranges(self) -> np.ndarray:
-        """(3, 2) [rad] servo command range of TC, CTr, FTi (same for every leg)."""
+        """(3, 2) [rad] range of TC, CTr, FTi (same for every leg): the servos' command range."""
         m = self.mj_model
-        return np.array(m.actuator_ctrlrange[self.leg_actuators[0]])
+        joints = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"L1_{j}") for j in JOINTS]
+        return np.array(m.jnt_range[joints])
 
 
-def load_robot(n_legs: int) -> Robot:
-    """The committed model of an ``n_legs`` robot (generated on the fly for other counts).
+@dataclasses.dataclass(frozen=True)
+class RobotSet:
+    """Body variants of one leg count that run side by side in one compiled program.
 
-    Raises ``ValueError`` naming the value for a leg count that is odd or < 4.
+    members: the variants, in the order a trial's body index refers to. All share one
+    kinematic structure (checked when the rollout stacks their models).
+    """
+
+    members: tuple[Robot, ...]
+
+    def __post_init__(self):
+        if not self.members or len({r.n_legs for r in self.members}) != 1:
+            raise ValueError("a RobotSet needs one or more robots of one leg count")
+        if len({r.body for r in self.members}) != len(self.members):
+            raise ValueError(f"body variants named twice in {self.bodies}")
+
+    @property
+    def n_legs(self) -> int:
+        return self.members[0].n_legs
+
+    @property
+    def bodies(self) -> tuple[str, ...]:
+        return tuple(r.body for r in self.members)
+
+    @property
+    def leg_names(self) -> tuple[str, ...]:
+        return leg_names(self.n_legs)
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self.members[0].mj_model
+
+    @functools.cached_property
+    def model_hash(self) -> str:
+        if len(self.members) == 1:
+            return self.members[0].model_hash
+        text = "".join(r.model_hash for r in self.members)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def index(self, body: str) -> int:
+        return self.bodies.index(body)
+
+
+def robot_set(robot: Robot | RobotSet) -> RobotSet:
+    return robot if isinstance(robot, RobotSet) else RobotSet((robot,))
+
+
+def load_robot(n_legs: int, body: str = DEFAULT_BODY) -> Robot:
+    """The committed model of an ``n_legs`` robot with body variant ``body`` (generated on the
+    fly for other leg counts and variants).
+
+    Raises ``ValueError`` naming the value for a leg count that is odd or < 4, or an unknown
+    body variant.
     """
     validate_leg_count(n_legs)
-    path = model_path(n_legs)
-    xml = path.read_text() if path.exists() else generate_mjcf(n_legs)
-    return Robot(n_legs=n_legs, xml=xml)
+    body_ingredients(body)
+    path = model_path(n_legs, body)
+    xml = path.read_text() if path.exists() else generate_mjcf(n_legs, body)
+    return Robot(n_legs=n_legs, xml=xml, body=body)
+
+
+def load_set(n_legs: int, bodies: tuple[str, ...] | list[str]) -> RobotSet:
+    """The body variants ``bodies`` (in that order) of the ``n_legs`` robot as one set."""
+    return RobotSet(tuple(load_robot(n_legs, b) for b in bodies))
+
+
+def calibrate_foot_timeconst(
+    n_legs: int = 6, body: str = "lab", stiffness: float = LAB_CONTACT_STIFFNESS
+) -> float:
+    """The foot solref time constant [s] at which the standing robot presses its feet in by
+    load / ``stiffness`` (C engine, bisection on log time constant). Used to set LAB_BODY."""
+    spec = parse_body(body)
+
+    def mean_stiffness(tc: float) -> float:
+        b = dataclasses.replace(spec, foot_timeconst=tc)
+        robot = Robot(n_legs, generate_mjcf(n_legs, body), body)
+        robot = dataclasses.replace(robot, xml=_xml(layout(n_legs), robot.stand_qpos, b, body))
+        m = robot.mj_model
+        d = mujoco.MjData(m)
+        d.qpos[:] = robot.stand_qpos
+        hold(m, d, robot, neutral_joint_angles(), 3.0)
+        feet = {
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_foot") for n in leg_names(n_legs)
+        }
+        ks, f = [], np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if {c.geom1, c.geom2} & feet and c.dist < 0:
+                mujoco.mj_contactForce(m, d, i, f)
+                ks.append(f[0] / -c.dist)
+        return float(np.median(ks))
+
+    lo, hi = math.log(0.005), math.log(1.0)
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        # Softer (larger time constant) -> lower stiffness.
+        lo, hi = (mid, hi) if mean_stiffness(math.exp(mid)) > stiffness else (lo, mid)
+    return math.exp(0.5 * (lo + hi))
 
 
 if __name__ == "__main__":

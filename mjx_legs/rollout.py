@@ -7,17 +7,23 @@ compiled program runs every learner mode, rate, amputation pattern and noise lev
 
 One controller tick (1/27 s):
 
-1. physics: ``substeps`` MJX steps with the joint targets of the previous tick held;
-2. sensing: each foot's touch sensor, normalized by the robot's weight per leg, clipped to
-   [0, 1], plus Gaussian noise (SPEC §1) -> ``F``;
+1. physics: ``substeps`` MJX steps with the joint targets of the previous tick held (a
+   velocity servo recomputes its torque from the joint state at every step: servo_torque);
+2. sensing: each foot's touch force -> a noisy reading -> the CPG's feedback and the error's
+   load (:mod:`mjx_legs.sensing`);
 3. control: every leg's controller ticks independently (``vmap`` over legs) and issues new
    joint targets; legs disabled by an amputation keep their frozen state and a fixed posture.
+
+Body variants of one leg count (a :class:`mjx_legs.robots.RobotSet`) share one program: their
+MJX models are stacked along the fields that differ, and each trial picks its own
+(``TrialParams.body``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Callable
 
 import jax
@@ -27,7 +33,9 @@ import numpy as np
 from mujoco import mjx
 
 from mjx_legs import controller as ctl
-from mjx_legs.robots import Robot
+from mjx_legs import robots as rb
+from mjx_legs import sensing as sn
+from mjx_legs.robots import Robot, RobotSet
 
 # A foot counts as "on the ground" (for duty factors and gait diagrams) when its touch sensor
 # reads more than this fraction of the weight per leg; below it the foot is only grazing.
@@ -59,7 +67,8 @@ class Settings:
     """Static settings: changing one compiles a new program.
 
     seconds: simulated time per trial [s]; the controller runs round(seconds * 27) ticks.
-    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s).
+    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s; 4 gives
+      9.26 ms, the nearest to the lab's 0.01 s).
     record_every: controller ticks per recorded frame (1 records at 27 Hz).
     solver_iterations, ls_iterations: MJX Newton solver and line-search iterations.
     record_qpos: also record the full ``qpos`` (for rendering videos).
@@ -74,7 +83,7 @@ class Settings:
     """
 
     seconds: float = 30.0
-    substeps: int = 8
+    substeps: int = 4
     record_every: int = 1
     solver_iterations: int = 3
     ls_iterations: int = 6
@@ -125,32 +134,160 @@ class TrialParams:
     """Traced parameters of one trial. Leaves are scalars except ``disabled`` (L,).
 
     controller: learner mode and rates (see :class:`mjx_legs.controller.ControllerParams`).
-    noise_std: std of the Gaussian noise on each normalized foot-load reading (SPEC: 0.1).
+    sensing: the load signals' map (see :class:`mjx_legs.sensing.SensingParams`).
+    body: index of the trial's body variant in the rollout's RobotSet (a whole number).
+    noise_std: std of the Gaussian noise on each foot-load reading (the study: 0.1).
     disabled: (L,) 1.0 for legs disabled at ``amputation_time`` [s], else 0.0.
     amputation_mode: :class:`AmputationMode` (0 lift, 1 fix).
     friction: factor on every geom's sliding friction (1.0 = model's value).
     joint_jitter: std [rad] of a random offset added to each leg joint's initial angle.
     yaw_jitter: std [rad] of a random initial heading.
-    load_unit: the foot force [in units of the weight per leg] that reads as F = 1 before
-      clipping to [0, 1]. SPEC §1's example is 1 (force / weight per leg).
     """
 
     controller: ctl.ControllerParams
     disabled: jax.Array
+    sensing: sn.SensingParams = sn.LAB
+    body: jax.Array | float = 0.0
     noise_std: jax.Array | float = 0.1
     amputation_time: jax.Array | float = 15.0
     amputation_mode: jax.Array | float = AmputationMode.LIFT
     friction: jax.Array | float = 1.0
     joint_jitter: jax.Array | float = 0.0
     yaw_jitter: jax.Array | float = 0.0
-    load_unit: jax.Array | float = 1.0
 
 
-def default_params(robot: Robot, **overrides) -> TrialParams:
+# --- Named models: a body variant and a sensing map -----------------------------------------
+
+MODEL_INGREDIENTS = ("sensing", *rb.BODY_INGREDIENTS)
+# The default model: the default body (mjx_legs.robots.DEFAULT_BODY) with the lab's sensing.
+DEFAULT_MODEL = rb.DEFAULT_BODY
+
+
+def parse_model(name: str) -> tuple[str, str]:
+    """A model name -> (body variant name, sensing name).
+
+    A model is "as_written" or "lab", optionally followed by "+ingredient" / "-ingredient"
+    terms over MODEL_INGREDIENTS ("sensing" and the body ingredients), e.g. "lab-servo" or
+    "as_written+sensing". Raises ``ValueError`` naming what is wrong.
+    """
+    parts = re.split(r"([+-])", str(name))
+    base, terms = parts[0], list(zip(parts[1::2], parts[2::2], strict=True))
+    if base not in rb.BODY_BASES:
+        raise ValueError(
+            f"unknown model {name!r}: it must start with one of {', '.join(rb.BODY_BASES)}, "
+            f"optionally followed by +ingredient or -ingredient ({', '.join(MODEL_INGREDIENTS)})"
+        )
+    on = set(MODEL_INGREDIENTS) if base == "lab" else set()
+    for sign, ingredient in terms:
+        if ingredient not in MODEL_INGREDIENTS:
+            raise ValueError(
+                f"unknown ingredient {ingredient!r} in model {name!r}; allowed: "
+                f"{', '.join(MODEL_INGREDIENTS)}"
+            )
+        (on.add if sign == "+" else on.discard)(ingredient)
+    sensing = "lab" if "sensing" in on else "as_written"
+    return rb.body_name(on - {"sensing"}), sensing
+
+
+def default_params(robot: Robot | RobotSet, **overrides) -> TrialParams:
     """An intact, adaptive trial with the study's parameters (float32 leaves)."""
-    p = TrialParams(controller=ctl.default_params(), disabled=np.zeros(robot.n_legs))
+    n_legs = robot.n_legs
+    p = TrialParams(controller=ctl.default_params(), disabled=np.zeros(n_legs))
     p = dataclasses.replace(p, **overrides)
     return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), p)
+
+
+# --- Servos -----------------------------------------------------------------------------------
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ServoParams:
+    """One body variant's servo numbers (see :class:`mjx_legs.robots.Body`), float32.
+
+    velocity: 1 for the lab's velocity servo, 0 for a MuJoCo position servo.
+    max_vel [rad/s], power [N m], vel_gain [N m s/rad]: (); damp: (3,) per joint TC, CTr, FTi.
+    """
+
+    velocity: jax.Array
+    max_vel: jax.Array
+    power: jax.Array
+    vel_gain: jax.Array
+    damp: jax.Array
+
+    @classmethod
+    def of(cls, body: rb.Body) -> ServoParams:
+        f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+        return cls(
+            velocity=f32(body.servo == "velocity"),
+            max_vel=f32(body.max_vel),
+            power=f32(body.power),
+            vel_gain=f32(body.vel_gain),
+            damp=f32(body.damp),
+        )
+
+
+def servo_torque(
+    target: jax.Array, q: jax.Array, qd: jax.Array, span: jax.Array, s: ServoParams
+) -> jax.Array:
+    """The lab's velocity servo (LpzRobots OneAxisServoVel) for the joints of one leg.
+
+    target, q [rad], qd [rad/s], span [rad] (each joint's range): (3,). The servo commands the
+    velocity ``max_vel / 2 * (target - q)`` (clipped to +-max_vel) and reaches it with at most
+    ``power * tanh(|e| + damp)`` [N m], e = 2 (target - q) / span. The velocity gain itself is
+    the joints' damping, integrated implicitly by MuJoCo, so this returns the actuator command:
+    the clipped torque plus ``vel_gain * qd``, which the damping takes back.
+    """
+    v = jnp.clip(0.5 * s.max_vel * (target - q), -s.max_vel, s.max_vel)
+    limit = s.power * jnp.tanh(jnp.abs(2.0 * (target - q) / span) + s.damp)
+    return jnp.clip(s.vel_gain * (v - qd), -limit, limit) + s.vel_gain * qd
+
+
+def _static_difference(a, b, path: str = "model") -> str | None:
+    """The first static (non-traced) field in which two MJX models differ, or None."""
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            if found := _static_difference(
+                getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}"
+            ):
+                return found
+        return None
+    if isinstance(a, jax.Array):
+        return None
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return None if np.array_equal(a, b) else path
+    return None if a == b else path
+
+
+def stack_models(models: list) -> Callable[[jax.Array], object]:
+    """MJX models of body variants -> ``pick(i)``, the model of variant ``i`` (traced ok).
+
+    Fields equal in every model are shared; fields that differ are stacked along a new
+    leading axis and indexed per trial. Raises ``ValueError`` when the models differ in
+    structure (static MJX fields), which one compiled program cannot hold.
+    """
+    leaves, trees = zip(*(jax.tree.flatten(m) for m in models), strict=True)
+    for m in models[1:]:
+        if field := _static_difference(models[0], m):
+            raise ValueError(
+                f"body variants differ in the static MJX field {field}: they cannot share one "
+                "compiled program"
+            )
+    shared = [
+        all(np.array_equal(np.asarray(xs[0]), np.asarray(x)) for x in xs[1:])
+        for xs in zip(*leaves, strict=True)
+    ]
+    fields = [
+        xs[0] if same else jnp.stack(xs)
+        for xs, same in zip(zip(*leaves, strict=True), shared, strict=True)
+    ]
+
+    def pick(i: jax.Array):
+        return jax.tree.unflatten(
+            trees[0], [x if same else x[i] for x, same in zip(fields, shared, strict=True)]
+        )
+
+    return pick
 
 
 @jax.tree_util.register_dataclass
@@ -166,7 +303,8 @@ class Record:
     up_z: (T,) z component of the root segment's up axis (1 upright, < 0 upside down).
     o: (T, L, 2) CPG outputs.
     alpha: (T, L) feedback strength in effect during the tick.
-    load: (T, L) F, noisy normalized foot load fed to CPG and learner.
+    feedback: (T, L) F as fed to the CPG (mjx_legs.sensing).
+    load: (T, L) F as fed to the forward model's error (mjx_legs.sensing).
     f_pred: (T, L) F', forward-model prediction (for the next tick).
     error: (T, L) e.
     expected: (T, L) G, 1 when the CTr command holds or lowers the leg.
@@ -180,6 +318,7 @@ class Record:
     up_z: jax.Array
     o: jax.Array
     alpha: jax.Array
+    feedback: jax.Array
     load: jax.Array
     f_pred: jax.Array
     error: jax.Array
@@ -200,56 +339,72 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
 
 
 def make_rollout(
-    robot: Robot, settings: Settings, device: jax.Device | None = None
+    robot: Robot | RobotSet, settings: Settings, device: jax.Device | None = None
 ) -> Callable[[TrialParams, jax.Array], Record]:
     """The closed-loop trial of ``robot`` under ``settings``: ``rollout(params, key) -> Record``.
 
+    ``robot`` is one robot or a :class:`RobotSet` of body variants (``params.body`` picks one).
     Pure and traceable: ``jax.jit(jax.vmap(rollout))`` runs a batch of trials. The MJX model
     the rollout closes over lives on ``device``, by default this process's first local device
     (``jax.devices()[0]`` would be process 0's device under ``jax.distributed``).
     """
-    m = physics_model(robot, settings)
-    mx = mjx.put_model(m, device=device or jax.local_devices()[0])
-    n_legs = robot.n_legs
-    touch_adr = jnp.asarray(robot.touch_adr)
-    act = jnp.asarray(robot.leg_actuators)  # (L, 3)
-    leg_qadr = jnp.asarray(robot.leg_qpos_adr)  # (L, 3)
-    ranges = jnp.asarray(robot.joint_ranges, jnp.float32)  # (3, 2)
-    stand_qpos = jnp.asarray(robot.stand_qpos, jnp.float32)
-    root = robot.root_body
-    weight = robot.weight_per_leg
+    members = rb.robot_set(robot).members
+    first = members[0]
+    device = device or jax.local_devices()[0]
+    pick_model = stack_models(
+        [mjx.put_model(physics_model(r, settings), device=device) for r in members]
+    )
+    stack = lambda xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs])  # noqa: E731
+    stand_qpos = stack([r.stand_qpos for r in members])  # (B, nq)
+    weights = stack([r.weight_per_leg for r in members])  # (B,)
+    servos = jax.tree.map(lambda *xs: stack(xs), *[ServoParams.of(r.spec) for r in members])
+    n_legs = first.n_legs
+    touch_adr = jnp.asarray(first.touch_adr)
+    act = jnp.asarray(first.leg_actuators)  # (L, 3)
+    leg_qadr = jnp.asarray(first.leg_qpos_adr)  # (L, 3)
+    leg_dadr = jnp.asarray(first.leg_dof_adr)  # (L, 3)
+    ranges = jnp.asarray(first.joint_ranges, jnp.float32)  # (3, 2)
+    span = ranges[:, 1] - ranges[:, 0]
+    root = first.root_body
     lift_target = ctl.command_to_angle(jnp.asarray(LIFT_COMMAND), ranges)  # (3,)
     dt = settings.control_dt
-    leg_step = jax.vmap(ctl.leg_step, in_axes=(0, 0, None))
+    leg_step = jax.vmap(ctl.leg_step, in_axes=(0, 0, 0, None))
+    sense = jax.vmap(sn.sense, in_axes=(0, 0, None))
+    torque = jax.vmap(servo_torque, in_axes=(0, 0, 0, None, None))
 
-    def physics(model, data, targets):
-        data = data.replace(ctrl=data.ctrl.at[act].set(targets))
-        data, _ = jax.lax.scan(
-            lambda d, _: (mjx.step(model, d), None),
-            data,
-            None,
-            settings.substeps,
-            unroll=settings.unroll,
-        )
+    def physics(model, data, targets, servo):
+        def substep(d, _):
+            # Position servos take the target angle; velocity servos a torque from the state.
+            vel = torque(targets, d.qpos[leg_qadr], d.qvel[leg_dadr], span, servo)
+            ctrl = jnp.where(servo.velocity > 0.5, vel, targets)
+            return mjx.step(model, d.replace(ctrl=d.ctrl.at[act].set(ctrl))), None
+
+        data, _ = jax.lax.scan(substep, data, None, settings.substeps, unroll=settings.unroll)
         return data
 
     def rollout(params: TrialParams, key: jax.Array) -> Record:
         noise_key, init_key = jax.random.split(key)
         k_joint, k_yaw = jax.random.split(init_key)
+        body = jnp.asarray(params.body, jnp.int32)
 
-        # --- per-trial physics variation ----------------------------------------------------
-        friction = mx.geom_friction.at[:, 0].multiply(params.friction)
-        model = mx.replace(geom_friction=friction)
+        # --- per-trial physics: the body variant, ground friction -----------------------------
+        model = pick_model(body)
+        model = model.replace(geom_friction=model.geom_friction.at[:, 0].multiply(params.friction))
+        servo = jax.tree.map(lambda x: x[body], servos)
+        weight = weights[body]
 
         # --- initial state: neutral stance, controllers in phase with alpha = 0 --------------
-        qpos = stand_qpos.at[leg_qadr].add(
-            params.joint_jitter * jax.random.normal(k_joint, leg_qadr.shape)
+        qpos = (
+            stand_qpos[body]
+            .at[leg_qadr]
+            .add(params.joint_jitter * jax.random.normal(k_joint, leg_qadr.shape))
         )
         yaw = params.yaw_jitter * jax.random.normal(k_yaw)
         qpos = qpos.at[3:7].set(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
         data = mjx.make_data(model).replace(qpos=qpos)
         data = mjx.forward(model, data)
         legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(n_legs))
+        buffers = jnp.tile(sn.init_buffer(), (n_legs, 1))  # (L, MAX_WINDOW)
         targets = ctl.command_to_angle(
             jax.vmap(lambda s: ctl.motor_commands(s.o, s.psi, params.controller.lift_sign)[1])(
                 legs
@@ -260,25 +415,23 @@ def make_rollout(
         lift = params.amputation_mode < 0.5
 
         def tick(carry, k):
-            data, legs, targets = carry
+            data, legs, buffers, targets = carry
             # 1. physics with last tick's targets
-            data = physics(model, data, targets)
+            data = physics(model, data, targets, servo)
             t = (k + 1) * dt
             # 2. sensing
             force = data.sensordata[touch_adr]
-            clean = jnp.clip(force / (weight * params.load_unit), 0.0, 1.0)
             noise = jax.random.normal(jax.random.fold_in(noise_key, k), (n_legs,))
-            load = clean + params.noise_std * noise
+            x = sn.reading(force, weight, params.sensing) + params.noise_std * noise
+            new_buffers, feedback, load = sense(buffers, x, params.sensing)
             # 3. control, one independent controller per leg
-            new_legs, cmd, sig = leg_step(legs, load, params.controller)
+            new_legs, cmd, sig = leg_step(legs, feedback, load, params.controller)
             active = ~(disabled & (t >= params.amputation_time))
-            legs = jax.tree.map(
-                lambda new, old: jnp.where(
-                    active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
-                ),
-                new_legs,
-                legs,
+            keep = lambda new, old: jnp.where(  # noqa: E731
+                active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
             )
+            legs = jax.tree.map(keep, new_legs, legs)
+            buffers = keep(new_buffers, buffers)
             held = jnp.where(lift, lift_target[None, :], targets)
             targets = jnp.where(active[:, None], ctl.command_to_angle(cmd, ranges), held)
             xmat = data.xmat[root]
@@ -288,6 +441,7 @@ def make_rollout(
                 up_z=xmat[2, 2],
                 o=legs.o,
                 alpha=sig.alpha,
+                feedback=feedback,
                 load=load,
                 f_pred=legs.f_pred,
                 error=sig.error,
@@ -296,7 +450,7 @@ def make_rollout(
                 active=active,
                 qpos=data.qpos if settings.record_qpos else jnp.zeros((0,), data.qpos.dtype),
             )
-            return (data, legs, targets), frame
+            return (data, legs, buffers, targets), frame
 
         def block(carry, b):
             # One frame per block of `record_every` ticks: the block's last tick. Earlier ticks'
@@ -308,7 +462,8 @@ def make_rollout(
                 )
             return tick(carry, first + settings.record_every - 1)
 
-        _, record = jax.lax.scan(block, (data, legs, targets), jnp.arange(settings.n_records))
+        carry = (data, legs, buffers, targets)
+        _, record = jax.lax.scan(block, carry, jnp.arange(settings.n_records))
         return record
 
     return rollout

@@ -53,6 +53,7 @@ SERIES_DIMS = {
     "up_z": (),
     "o": ("leg", "neuron"),
     "alpha": ("leg",),
+    "feedback": ("leg",),
     "load": ("leg",),
     "f_pred": ("leg",),
     "error": ("leg",),
@@ -225,3 +226,30 @@ def read_attrs(path: pathlib.Path) -> dict:
 def read_attr(path: pathlib.Path, name: str) -> str | None:
     """One global attribute of a results file (None if the file or attribute is missing)."""
     return read_attrs(path).get(name)
+
+
+def trials_csv(paths, out: str | os.PathLike) -> pathlib.Path:
+    """Per-trial scalar metrics of results files as one CSV (one row per trial and file).
+
+    Columns: study, the trial coordinates (group, model, pattern, ...), every scalar metric,
+    and the leg means of the per-leg metrics (``<name>_mean``). Written atomically.
+    """
+    import pandas as pd
+
+    frames = []
+    for p in paths:
+        ds = load(p)
+        cols = {"study": ds.attrs.get("study", pathlib.Path(p).stem)}
+        for name, var in ds.coords.items():
+            if var.dims == ("trial",):
+                cols[name] = var.values
+        for name, var in ds.data_vars.items():
+            if var.dims == ("trial",):
+                cols[name] = var.values
+            elif var.dims == ("trial", "leg"):
+                cols[f"{name}_mean"] = np.nanmean(var.values, axis=1)
+        frames.append(pd.DataFrame(cols))
+    out = pathlib.Path(out)
+    text = pd.concat(frames, ignore_index=True).to_csv(index=False, float_format="%.6g")
+    atomic_write(out, lambda tmp: pathlib.Path(tmp).write_text(text))
+    return out

@@ -48,6 +48,7 @@ import numpy as np
 from mjx_legs import controller as ctl
 from mjx_legs import robots
 from mjx_legs import rollout as ro
+from mjx_legs import sensing as sn
 
 # --- Defaults not fixed by SPEC (documented here) -------------------------------------------
 
@@ -103,6 +104,9 @@ class Group:
     max_amputated: at most this many legs per pattern, 1..n_legs/2 (default n_legs/2).
     amputation_time: [s], 0 <= time < study.seconds (SPEC: 15 s).
     amputation_mode: "lift" (lifted clear of the ground and held) or "fix" (frozen in place).
+    model: the robot's body and sensing (:func:`mjx_legs.rollout.parse_model`): "lab",
+      "as_written", or either with +ingredient / -ingredient terms; the default
+      "lab-body_joint" is the lab's model with the study's passive body joints.
     """
 
     name: str = "adaptive"
@@ -118,6 +122,7 @@ class Group:
     max_amputated: int | None = None
     amputation_time: float = DEFAULT_AMPUTATION_TIME
     amputation_mode: str = "lift"
+    model: str = ro.DEFAULT_MODEL
 
     @property
     def amputates(self) -> bool:
@@ -383,6 +388,10 @@ def _check_group(g: Group, study: Study, where: str) -> None:
     for field in RATE_FIELDS:
         _check_float(where, field, getattr(g, field), lo=0.0, hi=1.0)
     _check_float(where, "noise", g.noise, lo=0.0, allowed="a finite number >= 0 (SPEC: 0.1)")
+    try:
+        ro.parse_model(g.model)
+    except ValueError as e:
+        raise StudyError(f"{where}.model = {g.model!r}: {e}") from None
     _check_alpha(g, study, where)
     _check_amputation(g, study, where)
     if g.trials is not None:
@@ -510,7 +519,8 @@ class TrialTable:
     a_slow, a_fast, b_slow, b_fast, alpha_fixed, learn: (N,) effective controller values after
     :func:`mjx_legs.controller.mode_params`; noise_std, friction, joint_jitter [rad],
     yaw_jitter [rad]: (N,); disabled: (N, L) bool; amputation_time: (N,) [s], +inf without
-    an amputation; n_amputated: (N,) int.
+    an amputation; n_amputated: (N,) int; model, body, sensing: (N,) str, the group's model
+    name and the body variant and sensing map it names (:func:`mjx_legs.rollout.parse_model`).
     """
 
     n_legs: int
@@ -533,6 +543,9 @@ class TrialTable:
     amputation_mode: np.ndarray
     n_amputated: np.ndarray
     pattern: np.ndarray
+    model: np.ndarray
+    body: np.ndarray
+    sensing: np.ndarray
 
     def __len__(self) -> int:
         return len(self.trial)
@@ -548,8 +561,17 @@ class TrialTable:
     def replace(self, **columns) -> TrialTable:
         return dataclasses.replace(self, **columns)
 
+    @property
+    def bodies(self) -> tuple[str, ...]:
+        """The body variants of the table, in order of first appearance: the program's
+        RobotSet (:func:`mjx_legs.robots.load_set`), indexed by each row's body."""
+        return tuple(dict.fromkeys(str(b) for b in self.body))
+
     def params(self, index: np.ndarray | None = None) -> ro.TrialParams:
         """Traced parameters of the rows ``index`` (all rows if None): float32 leaves (n,)."""
+        body_index = np.array([self.bodies.index(str(b)) for b in self.body])
+        if index is not None:
+            body_index = body_index[index]
         t = self if index is None else self.take(index)
         n = len(t)
         f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
@@ -566,8 +588,11 @@ class TrialTable:
         mode = np.array(
             [AMPUTATION_MODES.index(m) if m != "none" else 0 for m in t.amputation_mode]
         )
+        sensing = jax.tree.map(lambda *xs: f32(xs), *[sn.SENSING[str(name)] for name in t.sensing])
         return ro.TrialParams(
             controller=controller,
+            sensing=sensing,
+            body=f32(body_index),
             disabled=f32(t.disabled),
             noise_std=f32(t.noise_std),
             amputation_time=f32(t.amputation_time),
@@ -575,7 +600,6 @@ class TrialTable:
             friction=f32(t.friction),
             joint_jitter=f32(t.joint_jitter),
             yaw_jitter=f32(t.yaw_jitter),
-            load_unit=f32(np.ones(n)),
         )
 
 
@@ -615,6 +639,7 @@ def expand(study: Study, n_legs: int) -> TrialTable:
 def _expand_group(study: Study, g: Group, gi: int, n_legs: int) -> dict[str, np.ndarray]:
     rng = group_rng(study.seed, n_legs, gi)
     patterns = group_patterns(g, n_legs, rng)
+    body, sensing = ro.parse_model(g.model)
     n = g.trials if patterns is None else len(patterns)
     rates = {k: getattr(g, k) for k in RATE_FIELDS}
     cp = ctl.mode_params(g.mode, _alpha_for(g, n_legs) or 0.0, **rates)
@@ -637,6 +662,9 @@ def _expand_group(study: Study, g: Group, gi: int, n_legs: int) -> dict[str, np.
         "amputation_mode": np.array([g.amputation_mode if patterns else "none"] * n),
         "n_amputated": disabled.sum(axis=1).astype(np.int64),
         "pattern": np.array([pattern_name(p, n_legs) for p in patterns] if patterns else [""] * n),
+        "model": np.array([g.model] * n),
+        "body": np.array([body] * n),
+        "sensing": np.array([sensing] * n),
     }
 
 

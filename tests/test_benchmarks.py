@@ -218,7 +218,7 @@ def test_numpy_controller_matches_controller():
                 st = ctl.LegState(
                     **{f.name: getattr(s, f.name)[i, j] for f in dataclasses.fields(ctl.LegState)}
                 )
-                jnew, jcmd, jsig = step(st, load[i, j], cp)
+                jnew, jcmd, jsig = step(st, load[i, j], load[i, j], cp)
                 np.testing.assert_allclose(jcmd, cmd[i, j], rtol=1e-5, atol=1e-6, err_msg="cmd")
                 for f in dataclasses.fields(ctl.LegState):
                     np.testing.assert_allclose(

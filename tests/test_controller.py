@@ -77,12 +77,12 @@ def test_expected_contact_is_high_while_lowering_or_holding():
     assert ctl.expected_contact(0.3, 0.1) == 0.0  # lifting
 
 
-def np_leg_step(state, F, p):
-    """A whole tick in numpy, in SPEC order."""
+def np_leg_step(state, feedback, F, p):
+    """A whole tick in numpy, in SPEC order: ``feedback`` drives the CPG, ``F`` the error."""
     a, o, psi, ctr, fp, df, ds = state
     alpha = df + ds if p.learn > 0.5 else p.alpha_fixed
     e = abs(fp - F)
-    a, o = np_cpg(a, o, alpha, F)
+    a, o = np_cpg(a, o, alpha, feedback)
     psi, cmd = np_post(o, psi)
     g = float(cmd[1] <= ctr)
     fp = p.gamma * g + (1 - p.gamma) * fp
@@ -96,9 +96,11 @@ def test_leg_step_trajectory_matches_numpy():
     ref = tuple(np.asarray(x, np.float64) for x in dataclasses.astuple(state))
     step = jax.jit(ctl.leg_step)
     for _ in range(200):
+        # The CPG's feedback and the error's load differ (lab sensing: -0.5 in the air).
         F = RNG.uniform(0, 1)
-        state, cmd, sig = step(state, jnp.float32(F), p)
-        ref, rcmd, ralpha = np_leg_step(ref, F, p)
+        fb = 3 * F - 0.5
+        state, cmd, sig = step(state, jnp.float32(fb), jnp.float32(F), p)
+        ref, rcmd, ralpha = np_leg_step(ref, fb, F, p)
         np.testing.assert_allclose(cmd, rcmd, rtol=1e-4, atol=1e-4, err_msg="commands")
         np.testing.assert_allclose(sig.alpha, ralpha, rtol=1e-4, atol=1e-6, err_msg="alpha")
     np.testing.assert_allclose(state.d_slow, ref[6], rtol=1e-3, err_msg="Ds after 200 ticks")
@@ -176,7 +178,7 @@ def test_learner_modes_are_traced_numbers():
     @jax.jit
     def step(state, load, p):
         traces.append(1)  # runs once per trace
-        return ctl.leg_step(state, load, p)
+        return ctl.leg_step(state, load, load, p)
 
     state = ctl.init_leg_state()
     for p in (fixed, none, slow, fast, ctl.default_params()):
@@ -187,8 +189,9 @@ def test_learner_modes_are_traced_numbers():
 def test_no_feedback_keeps_identical_legs_identical():
     # Two legs with different loads but alpha = 0 stay exactly in phase.
     p = jax.tree.map(jnp.float32, ctl.mode_params("none"))
-    step = jax.jit(jax.vmap(ctl.leg_step, in_axes=(0, 0, None)))
+    step = jax.jit(jax.vmap(ctl.leg_step, in_axes=(0, 0, 0, None)))
     legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(2))
     for _ in range(100):
-        legs, _, _ = step(legs, jnp.asarray(RNG.uniform(0, 1, 2), jnp.float32), p)
+        load = jnp.asarray(RNG.uniform(0, 1, 2), jnp.float32)
+        legs, _, _ = step(legs, 3 * load - 0.5, load, p)
     np.testing.assert_array_equal(legs.o[0], legs.o[1])

@@ -11,11 +11,78 @@ from mjx_legs import robots
 from mjx_legs.robots import STUDY_ROBOTS
 
 
+@pytest.mark.parametrize("body", robots.COMMITTED_BODIES)
 @pytest.mark.parametrize("n", STUDY_ROBOTS)
-def test_committed_model_matches_generator(n):
-    assert robots.model_path(n).read_text() == robots.generate_mjcf(n), (
-        f"models/legs{n}.xml is stale: run `python -m mjx_legs.robots` to regenerate"
+def test_committed_model_matches_generator(n, body):
+    assert robots.model_path(n, body).read_text() == robots.generate_mjcf(n, body), (
+        f"{robots.model_path(n, body)} is stale: run `python -m mjx_legs.robots` to regenerate"
     )
+
+
+def test_body_variant_names():
+    assert robots.body_ingredients("as_written") == frozenset()
+    assert robots.body_ingredients("lab") == frozenset(robots.BODY_INGREDIENTS)
+    assert robots.body_ingredients("lab-servo-contact") == {"legs", "body_joint"}
+    assert robots.body_ingredients("as_written+servo") == {"servo"}
+    # canonical names: one name per set of ingredients
+    for name in ("as_written+legs+servo+contact", "lab-body_joint"):
+        assert robots.body_name(robots.body_ingredients(name)) == "lab-body_joint"
+    assert robots.body_name(set()) == "as_written" and robots.body_name({"servo"}) == (
+        "as_written+servo"
+    )
+    for bad, match in (("labx", "must start with"), ("lab-wheels", "unknown body ingredient")):
+        with pytest.raises(ValueError, match=match):
+            robots.load_robot(6, bad)
+
+
+def test_lab_body_follows_the_lab_code():
+    """The lab's masses and servo (millipede.cpp): ~0.95 kg links, 0.2 kg feet, ~163 N m."""
+    lab = robots.LAB_BODY
+    for f in ("shoulder_mass", "coxa_mass", "femur_mass", "tibia_mass"):
+        assert getattr(lab, f) == pytest.approx(0.95, abs=0.01), f
+    assert lab.foot_mass == 0.2 and lab.servo == "velocity"
+    assert lab.max_vel == pytest.approx(1.7 * 1.961 * np.pi, rel=1e-3)
+    assert lab.power == pytest.approx(163, abs=1)
+    # a lab leg (shoulder, three links, foot) outweighs a 3 kg trunk segment
+    leg = lab.shoulder_mass + lab.coxa_mass + lab.femur_mass + lab.tibia_mass + lab.foot_mass
+    assert leg > lab.segment_mass
+    r = robots.load_robot(6, "lab")
+    assert r.total_mass == pytest.approx(3 * 3.0 + 6 * leg, rel=1e-6)
+
+
+def test_soft_contact_calibration():
+    """The lab body's foot solref gives the lab's ~2000 N/m contact on a standing robot."""
+    tc = robots.calibrate_foot_timeconst(4, "lab")
+    assert tc == pytest.approx(robots.LAB_BODY.foot_timeconst, rel=0.02)
+
+
+def test_servo_command_matches_rollout_servo_torque():
+    """The host-side servo law (C engine) is the rollout's, and the velocity servo obeys the
+    lab's limits: commanded speed <= maxVel, torque <= power tanh(|e| + damp)."""
+    from mjx_legs import rollout as ro
+
+    body = robots.LAB_BODY
+    ranges = robots.load_robot(6, "lab").joint_ranges
+    rng = np.random.default_rng(0)
+    target, q = rng.uniform(-1, 1, (50, 3)), rng.uniform(-1, 1, (50, 3))
+    qd = rng.normal(0, 5, (50, 3))
+    ref = robots.servo_command(body, ranges, target, q, qd)
+    servo = ro.ServoParams.of(body)
+    span = jnp.asarray(ranges[:, 1] - ranges[:, 0], jnp.float32)
+    got = jax.vmap(ro.servo_torque, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-4)
+    # net torque once the implicit damping takes vel_gain * qd back
+    net = ref - body.vel_gain * qd
+    limit = body.power * np.tanh(
+        np.abs(2 * (target - q) / (ranges[:, 1] - ranges[:, 0])) + body.damp
+    )
+    assert np.all(np.abs(net) <= limit + 1e-9)
+    # small error, zero velocity: the servo asks for max_vel / 2 * error, within its limit
+    small = robots.servo_command(body, ranges, np.full(3, 0.01), np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(small, body.vel_gain * 0.5 * body.max_vel * 0.01, rtol=1e-9)
+    # a position servo takes the target angle
+    aw = robots.AS_WRITTEN_BODY
+    np.testing.assert_array_equal(robots.servo_command(aw, ranges, target, q, qd), target)
 
 
 @pytest.mark.parametrize(
@@ -74,16 +141,15 @@ def test_bad_leg_counts_are_refused(bad):
         robots.load_robot(bad)
 
 
+@pytest.mark.parametrize("body", robots.COMMITTED_BODIES)
 @pytest.mark.parametrize("n", STUDY_ROBOTS)
-def test_stands_stably_in_neutral_posture(n):
-    r = robots.load_robot(n)
+def test_stands_stably_in_neutral_posture(n, body):
+    r = robots.load_robot(n, body)
     m = r.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = r.stand_qpos
-    d.ctrl[r.leg_actuators] = robots.neutral_joint_angles()
     z0 = d.qpos[2]
-    for _ in range(int(3.0 / m.opt.timestep)):
-        mujoco.mj_step(m, d)
+    robots.hold(m, d, r, robots.neutral_joint_angles(), 3.0)
     load = d.sensordata[r.touch_adr] / r.weight_per_leg
     assert abs(d.qpos[2] - z0) < 0.01, "the body sank or rose while standing"
     assert d.xmat[r.root_body][8] > 0.999, "the body tilted while standing"

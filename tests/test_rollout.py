@@ -189,3 +189,34 @@ def test_record_stride_subsamples_the_same_trajectory():
     np.testing.assert_allclose(third.pos, every.pos[2::3], atol=1e-4)
     np.testing.assert_allclose(third.alpha, every.alpha[2::3], atol=1e-5)
     np.testing.assert_array_equal(third.active, every.active[2::3])
+
+
+def test_body_variants_share_one_program_and_match_single_programs():
+    """A RobotSet stacks its variants' models: each trial's variant runs as in its own
+    program (the same physics to round-off), and structure-changing variants are refused."""
+    settings = ro.Settings(seconds=0.5)
+    bodies = ("as_written", "lab")
+    rs = robots.load_set(4, bodies)
+    together = jax.jit(jax.vmap(ro.make_rollout(rs, settings)))
+    params = [
+        ro.default_params(rs, body=float(i), joint_jitter=0.02, noise_std=0.0)
+        for i in range(len(bodies))
+    ]
+    keys = jax.random.split(jax.random.key(3), len(bodies))
+    both = together(jax.tree.map(lambda *x: jnp.stack(x), *params), keys)
+    for i, body in enumerate(bodies):
+        alone = jax.jit(ro.make_rollout(robots.load_robot(4, body), settings))
+        rec = alone(dataclasses.replace(params[i], body=jnp.float32(0)), keys[i])
+        for name in ("pos", "o", "load", "feedback"):
+            np.testing.assert_allclose(
+                np.asarray(getattr(both, name))[i], np.asarray(getattr(rec, name)),
+                rtol=1e-4, atol=1e-5, err_msg=f"{body}: {name}",
+            )  # fmt: skip
+    # The variants differ: heavier legs change the trajectory.
+    assert not np.allclose(np.asarray(both.pos)[0], np.asarray(both.pos)[1], atol=1e-3)
+    with pytest.raises(ValueError, match="one leg count"):
+        robots.RobotSet((robots.load_robot(4), robots.load_robot(6)))
+    from mujoco import mjx
+
+    with pytest.raises(ValueError, match="static MJX field"):
+        ro.stack_models([mjx.put_model(robots.load_robot(n).mj_model) for n in (4, 6)])
