@@ -1,0 +1,84 @@
+"""The fidelity ablation (mjx_legs.fidelity): as_written + one lab ingredient at a time, and
+lab (the default) - one ingredient at a time, intact adaptive trials on every robot.
+
+    python sweeps/fidelity.py --preset quick --out results/fidelity      # CPU: 4 legs, minutes
+    python sweeps/fidelity.py --preset paper --out results/fidelity      # GPU: 4 robots x 64
+
+Runs two studies (one compiled program per robot each: the cells of the as-written timestep,
+then those of the lab's), resumable like every sweep, then writes ``<out>/fidelity.md`` (the
+table), ``fidelity.json`` (its rows), ``fidelity.png`` (cells x robots: fraction in the
+expected gait, and speed) and ``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+if __package__ in (None, ""):  # run as a script: python sweeps/fidelity.py
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from mjx_legs import engine, fidelity, store
+from mjx_legs import study as st
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="sweeps/fidelity.py", description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", choices=tuple(fidelity.PRESETS), default="quick")
+    ap.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
+    ap.add_argument("--trials", type=int, help="trials per cell (default: the preset's)")
+    ap.add_argument("--seconds", type=float, help="simulated time per trial [s]")
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/fidelity"))
+    ap.add_argument("--no-deterministic", action="store_true", help="GPU: faster kernels")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def build(args: argparse.Namespace) -> list[st.Study]:
+    """The validated studies of ``args`` (errors before anything compiles)."""
+    legs = None
+    if args.robots:
+        try:
+            legs = tuple(int(x) for x in args.robots.split(",") if x.strip())
+        except ValueError:
+            raise st.StudyError(
+                f"--robots = {args.robots!r}: comma-separated leg counts, e.g. 4,6,8,20"
+            ) from None
+    if args.trials is not None and args.trials < 1:
+        raise st.StudyError(f"--trials = {args.trials}: a whole number >= 1")
+    return fidelity.studies(args.preset, robots=legs, trials=args.trials, seconds=args.seconds)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        plan = build(args)
+    except st.StudyError as e:
+        print(f"sweeps/fidelity.py: error: {e}", file=sys.stderr)
+        return 2
+    if not args.no_deterministic:
+        engine.request_deterministic_gpu()
+    paths, t0 = [], time.perf_counter()
+    for study in plan:
+        files = engine.run_study(study, args.out, progress=not args.no_progress,
+                                 deterministic=not args.no_deterministic)  # fmt: skip
+        paths += list(files.values())
+        print(f"{study.name}: done at {time.perf_counter() - t0:.1f} s", flush=True)
+    rows = fidelity.table(paths)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "fidelity.md").write_text(fidelity.markdown(rows))
+    (args.out / "fidelity.json").write_text(json.dumps(rows, indent=1))
+    fidelity.figure(rows, args.out / "fidelity.png")
+    for n in sorted({r["n_legs"] for r in rows}):
+        mine = [p for p in paths if p.name.endswith(f"-legs{n}.nc")]
+        store.trials_csv(mine, args.out / f"fidelity-trials-legs{n}.csv")
+    print(fidelity.markdown(rows))
+    print(f"fidelity ablation: {time.perf_counter() - t0:.1f} s in all; written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
