@@ -3,7 +3,7 @@
 From "as_written" (the model as first implemented) one lab ingredient is added at a time;
 from "lab" (the lab-faithful default) one is left out at a time. Ingredients are the
 sensing map, the body ingredients of :mod:`mjx_legs.robots` (legs, servo, contact,
-body_joint) and the physics timestep. Every cell is an intact, adaptive trial group at the
+body_joint) and the physics timestep; a last cell is the default model. Every cell is an intact, adaptive trial group at the
 study's learner rates. Cells of one timestep form one study (one compiled program per robot:
 the body variants are stacked, sensing is traced), so the ablation compiles two programs per
 robot.
@@ -23,9 +23,10 @@ from mjx_legs import metrics
 from mjx_legs import rollout as ro
 from mjx_legs import study as st
 
-# Substeps per 1/27 s tick: as first written (4.63 ms) and the lab's 0.01 s (9.26 ms).
-AS_WRITTEN_SUBSTEPS = 8
-LAB_SUBSTEPS = ro.Settings.substeps
+# Substeps per 1/27 s tick: as first written and the default (4.63 ms), and the nearest to the
+# lab's 0.01 s (9.26 ms).
+AS_WRITTEN_SUBSTEPS = ro.Settings.substeps
+LAB_SUBSTEPS = 4
 INGREDIENTS = (*ro.MODEL_INGREDIENTS, "timestep")
 # The gait each robot is expected to show (the study's claim 2). Waves count in either
 # direction here; the direction is reported separately.
@@ -43,7 +44,8 @@ class Cell:
 
 
 def cells() -> tuple[Cell, ...]:
-    """The ablation's cells in table order: as_written, +each ingredient, lab, -each."""
+    """The ablation's cells in table order: as_written, +each ingredient, lab, -each, and
+    the default (the lab's model with the study's body joints at the default timestep)."""
     out = [Cell("as_written", "as_written", AS_WRITTEN_SUBSTEPS)]
     for i in INGREDIENTS:
         if i == "timestep":
@@ -56,6 +58,7 @@ def cells() -> tuple[Cell, ...]:
             out.append(Cell("drop-timestep", "lab", AS_WRITTEN_SUBSTEPS))
         else:
             out.append(Cell(f"drop-{i}", f"lab-{i}", LAB_SUBSTEPS))
+    out.append(Cell("default", ro.DEFAULT_MODEL, ro.Settings.substeps))
     return tuple(out)
 
 

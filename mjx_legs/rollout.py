@@ -67,8 +67,9 @@ class Settings:
     """Static settings: changing one compiles a new program.
 
     seconds: simulated time per trial [s]; the controller runs round(seconds * 27) ticks.
-    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s; 4 gives
-      9.26 ms, the nearest to the lab's 0.01 s).
+    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s). 8 (4.63
+      ms); 4 (9.26 ms) is the nearest to the lab's 0.01 s, but the soft-contact body is not
+      converged there (tests/test_timestep.py, docs/model.md).
     record_every: controller ticks per recorded frame (1 records at 27 Hz).
     solver_iterations, ls_iterations: MJX Newton solver and line-search iterations.
     record_qpos: also record the full ``qpos`` (for rendering videos).
@@ -83,7 +84,7 @@ class Settings:
     """
 
     seconds: float = 30.0
-    substeps: int = 4
+    substeps: int = 8
     record_every: int = 1
     solver_iterations: int = 3
     ls_iterations: int = 6
@@ -335,6 +336,9 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     m.opt.iterations = settings.solver_iterations
     m.opt.ls_iterations = settings.ls_iterations
     m.opt.jacobian = JACOBIANS[settings.jacobian]
+    # The stand keyframe differs between body variants (soft feet stand lower) and MJX keeps
+    # keyframes as static fields; the rollout reads robot.stand_qpos instead.
+    m.key_qpos[:] = 0.0
     return m
 
 

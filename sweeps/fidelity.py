@@ -34,6 +34,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/fidelity"))
     ap.add_argument("--no-deterministic", action="store_true", help="GPU: faster kernels")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument(
+        "--table-only", action="store_true", help="run nothing: tabulate the results in --out"
+    )
     return ap.parse_args(argv)
 
 
@@ -59,14 +62,25 @@ def main(argv=None) -> int:
     except st.StudyError as e:
         print(f"sweeps/fidelity.py: error: {e}", file=sys.stderr)
         return 2
-    if not args.no_deterministic:
-        engine.request_deterministic_gpu()
     paths, t0 = [], time.perf_counter()
-    for study in plan:
-        files = engine.run_study(study, args.out, progress=not args.no_progress,
-                                 deterministic=not args.no_deterministic)  # fmt: skip
-        paths += list(files.values())
-        print(f"{study.name}: done at {time.perf_counter() - t0:.1f} s", flush=True)
+    if args.table_only:
+        paths = [
+            p
+            for s in plan
+            for n in s.robots
+            if (p := store.result_path(args.out, s.name, n)).exists()
+        ]
+        if not paths:
+            print(f"sweeps/fidelity.py: error: no results in {args.out}", file=sys.stderr)
+            return 2
+    else:
+        if not args.no_deterministic:
+            engine.request_deterministic_gpu()
+        for study in plan:
+            files = engine.run_study(study, args.out, progress=not args.no_progress,
+                                     deterministic=not args.no_deterministic)  # fmt: skip
+            paths += list(files.values())
+            print(f"{study.name}: done at {time.perf_counter() - t0:.1f} s", flush=True)
     rows = fidelity.table(paths)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "fidelity.md").write_text(fidelity.markdown(rows))
