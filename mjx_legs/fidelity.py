@@ -1,7 +1,7 @@
 """The fidelity ablation: which modelling ingredient makes (or breaks) the gaits.
 
 From "as_written" (the model as first implemented) one lab ingredient is added at a time;
-from "lab" (the lab-faithful default) one is left out at a time. Ingredients are the
+from "lab" (lab-faithful in every ingredient) one is left out at a time. Ingredients are the
 sensing map, the body ingredients of :mod:`mjx_legs.robots` (legs, servo, contact,
 body_joint) and the physics timestep; a last cell is the default model. Every cell is an intact, adaptive trial group at the
 study's learner rates. Cells of one timestep form one study (one compiled program per robot:
@@ -25,7 +25,7 @@ from mjx_legs import study as st
 
 # Substeps per 1/27 s tick: as first written and the default (4.63 ms), and the nearest to the
 # lab's 0.01 s (9.26 ms).
-AS_WRITTEN_SUBSTEPS = ro.Settings.substeps
+AS_WRITTEN_SUBSTEPS = 8
 LAB_SUBSTEPS = 4
 INGREDIENTS = (*ro.MODEL_INGREDIENTS, "timestep")
 # The gait each robot is expected to show (the study's claim 2). Waves count in either

@@ -1,8 +1,8 @@
 """Segmented multi-legged robots: one MJCF generator for any even leg count >= 4.
 
 Every robot is a row of box segments joined by passive, limited 2-DOF (pitch + yaw) joints.
-Each segment carries one or two left/right pairs of legs; every leg has three
-position-servoed hinges:
+Each segment carries one or two left/right pairs of legs; every leg has three servoed hinges
+(position servos or the lab's velocity servos, by body variant):
 
 - TC  (thorax-coxa): about the body's vertical axis; positive swings the foot forward.
 - CTr (coxa-trochanter): about the body's long axis; positive lifts the femur.
@@ -11,9 +11,10 @@ position-servoed hinges:
 Legs are ordered ``[L1, ..., Lk, R1, ..., Rk]`` with index 1 the front-most leg, ``+x`` is
 forward and ``+y`` is left. Only feet and segment boxes collide, and only with the floor.
 
-Sizes follow the reference robot of SPEC §2, with one documented change: the segment box is
-0.12 m tall instead of 0.25 m so that its belly clears the floor by about 0.1 m in stance
-(length 0.31 m, width 0.22 m and mass 3 kg are kept).
+Sizes follow the lab's robot (docs/model.md), with one change: the segment box is 0.12 m tall
+instead of 0.25 m so that its belly clears the floor by about 0.1 m in stance (length 0.31 m,
+width 0.22 m and mass 3 kg are kept). Body variants (:class:`Body`, named by
+:func:`parse_body`) differ in masses, servos, contact softness and body joints only.
 """
 
 from __future__ import annotations
@@ -421,9 +422,10 @@ def hold(m: mujoco.MjModel, d: mujoco.MjData, robot: Robot, target: np.ndarray, 
         mujoco.mj_step(m, d)
 
 
-# Feet of a soft-contact body sink into the floor under load; a robot whose root settles this
-# much [m] below the touching height starts at its settled height instead (no drop at t = 0).
-SETTLE_MIN = 0.002
+# Feet of a soft-contact body sink into the floor under load (about 2.7 cm on the lab's soft
+# contacts, under 3 mm on stiff ones); a robot whose root settles more than this [m] below the
+# touching height starts at its settled height instead (no drop at t = 0).
+SETTLE_MIN = 0.01
 SETTLE_S = 2.0  # [s] of holding the stance posture to find the settled height
 
 

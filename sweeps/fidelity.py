@@ -1,5 +1,5 @@
 """The fidelity ablation (mjx_legs.fidelity): as_written + one lab ingredient at a time, and
-lab (the default) - one ingredient at a time, intact adaptive trials on every robot.
+lab - one ingredient at a time, and the default model, intact adaptive trials on every robot.
 
     python sweeps/fidelity.py --preset quick --out results/fidelity      # CPU: 4 legs, minutes
     python sweeps/fidelity.py --preset paper --out results/fidelity      # GPU: 4 robots x 64
