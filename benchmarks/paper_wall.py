@@ -4,7 +4,7 @@
     python -m benchmarks.paper_wall --out DIR --robots 4 --seconds 1 --tile 2  # a CPU check
     python -m benchmarks.paper_wall --out DIR --baselines                    # then the baselines
 
-"The paper study" is SPEC §3's intact (200 trials) and amputation (500 trials) studies on the
+"The paper study" is model.md §5's intact (200 trials) and amputation (500 trials) studies on the
 4-, 6-, 8- and 20-legged robots, 30 s each: ``sweeps/paper.py --kinds intact,amputation``.
 This script runs that command twice, each time as a fresh process (interpreter start, imports,
 device start-up and writing the results files all count):

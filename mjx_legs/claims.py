@@ -1,4 +1,4 @@
-"""The claims of SPEC §5, measured on stored study results, with 95 % CIs and computed verdicts.
+"""The study's claims, measured on stored study results, with 95 % CIs and computed verdicts.
 
 Input: ``results = {n_legs: {"intact": ds, "amputation": ds, "baselines": ds}}`` — Datasets in
 the format of :mod:`mjx_legs.store` (one per study and robot; any of them may be missing).
@@ -55,9 +55,9 @@ import xarray as xr
 
 from mjx_legs import metrics, summary
 
-# --- Thresholds (each is a reading of a phrase of SPEC §5) -------------------------------------
+# --- Thresholds (each is a reading of a phrase of one of the study's claims) --------------
 
-CPG_HZ = 1.4  # SPEC §1: the study walks at 1.4 Hz
+CPG_HZ = 1.4  # docs/model.md §1: the study walks at 1.4 Hz
 # Claim 1 "within a few walking steps": 5 CPG cycles at 1.4 Hz = 3.57 s from the in-phase
 # start to the onset of the locked stretch (metrics.gait_formed_time's time).
 FEW_STEPS_CYCLES = 5
@@ -851,7 +851,7 @@ def _cell(text) -> str:
 def to_markdown(rows: list[dict]) -> str:
     """The claims table as Markdown: overall verdicts, then every measured part."""
     out = [
-        "# Claims of SPEC §5",
+        "# The study's claims",
         "",
         "| claim | statement | verdict | robots measured |",
         "| --- | --- | --- | --- |",

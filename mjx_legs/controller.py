@@ -1,4 +1,4 @@
-"""The per-leg neural controller of SPEC §1, as pure JAX functions for ONE leg.
+"""The per-leg neural controller of docs/model.md §1, as pure JAX functions for ONE leg.
 
 Each leg owns one copy: a 2-neuron CPG nudged by its own foot load, post-processing into
 three joint targets, a forward model predicting the foot load from an efference copy of the
@@ -6,7 +6,7 @@ CTr command, and a dual-rate learner that sets the feedback strength ``alpha``. 
 never connected: batching over legs (and trials) is a ``jax.vmap`` at the call site.
 
 One call of :func:`leg_step` is one controller tick (1/27 s). Time indices in comments follow
-SPEC §1: the tick reads ``F(t)`` with the state at ``t`` and returns the state at ``t + 1``.
+model.md §1: the tick reads ``F(t)`` with the state at ``t`` and returns the state at ``t + 1``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-CONTROL_HZ = 27.0  # SPEC §1
+CONTROL_HZ = 27.0  # docs/model.md §1
 # Modulatory input calibrated so that the free-running CPG (F = 0, bias 0.01) has a period of
 # 27 / 1.4 = 19.29 controller steps, i.e. 1.4 Hz at 27 Hz (bisection on the numpy reference;
 # tests/test_controller.py checks the frequency to 2 %).
@@ -28,7 +28,7 @@ W_SELF = 1.4
 W_CROSS_BASE = 0.18
 CPG_BIAS = 0.01
 
-# Post-processing (earlier lab code, SPEC §1), normalized command units in [-1, 1].
+# Post-processing (earlier lab code, docs/model.md §1), normalized command units in [-1, 1].
 PSI_SMOOTHING = 0.1  # psi = 0.9 o1 + 0.1 psi_prev
 TC_GAIN, TC_FREQ = 0.7, 1.5
 CTR_GAIN, FTI_GAIN = 0.4, 0.2

@@ -868,7 +868,7 @@ def _wait_for(missing: Callable[[], list], timeout: float | None) -> None:
 def sweep_main(kind: str, argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sweeps/<kind>.py``: parse options, run, print the summary table."""
     parser = argparse.ArgumentParser(
-        prog=f"sweeps/{kind}.py", description=f"The {kind} study of SPEC §3 (mjx_legs)."
+        prog=f"sweeps/{kind}.py", description=f"The {kind} study of docs/model.md §5 (mjx_legs)."
     )
     st.add_arguments(parser, kind)
     args = parser.parse_args(argv)

@@ -3,10 +3,10 @@
 From "as_written" (the model as first implemented) one lab ingredient is added at a time;
 from "lab" (lab-faithful in every ingredient) one is left out at a time. Ingredients are the
 sensing map, the body ingredients of :mod:`mjx_legs.robots` (legs, servo, contact,
-body_joint) and the physics timestep; a last cell is the default model. Every cell is an intact, adaptive trial group at the
-study's learner rates. Cells of one timestep form one study (one compiled program per robot:
-the body variants are stacked, sensing is traced), so the ablation compiles two programs per
-robot.
+body_joint) and the physics timestep; a last cell is the default model. Every cell is an
+intact, adaptive trial group at the study's learner rates. Cells of one timestep form one
+study (one compiled program per robot: the body variants are stacked, sensing is traced), so
+the ablation compiles two programs per robot.
 
 This module defines the cells and their studies, and turns results files into the ablation
 table and figures. ``sweeps/fidelity.py`` runs it.

@@ -1,4 +1,4 @@
-"""Per-trial metrics (SPEC §4) as pure JAX functions.
+"""Per-trial metrics (docs/model.md §6) as pure JAX functions.
 
 Every function is written for ONE trial and is jit- and vmap-able; callers add the trial axis
 with ``jax.vmap``. Times, windows and leg masks may be traced; window lengths counted in records
@@ -12,7 +12,7 @@ Conventions
   ``t`` (T,) [s], ``o`` (T, L, 2) CPG outputs in [-1, 1], ``contact`` (T, L) bool,
   ``pos`` (T, 3) [m] body position (world), ``yaw`` (T,) [rad] body heading,
   ``up_z`` (T,) z-component of the body up vector, ``alpha`` (T, L).
-- Phase: SPEC's oscillator phase is ``cpg_phase(o) = atan2(o2, o1)``; with the lab's weights it
+- Phase: the study's oscillator phase is ``cpg_phase(o) = atan2(o2, o1)``; with the lab's weights it
   DECREASES in time. All lag and direction logic uses the advancing phase
   ``theta = -atan2(o2, o1)``, which increases in time. "Leg j lags leg i by d" means
   ``theta_i - theta_j = d (mod 2 pi)``.
@@ -33,15 +33,15 @@ import numpy as np
 
 # --- Constants --------------------------------------------------------------------------------
 
-CYCLE_S = 1.0 / 1.4  # SPEC §1: the study walks at 1.4 Hz.
-LOCK_THRESHOLD = 0.9  # SPEC §4: pairwise locking index >= 0.9 ...
+CYCLE_S = 1.0 / 1.4  # docs/model.md §1: the study walks at 1.4 Hz.
+LOCK_THRESHOLD = 0.9  # docs/model.md §6: pairwise locking index >= 0.9 ...
 LOCK_CYCLES = 2.0  # ... over about 2 cycles ...
 HOLD_S = 3.0  # ... held for 3 s.
 # Below this CPG amplitude |o| the phase atan2(o2, o1) is unreliable (the oscillator grows from a
-# 0.01 bias at the start, SPEC §1). Unreliable records contribute zero to locking means.
+# 0.01 bias at the start, docs/model.md §1). Unreliable records contribute zero to locking means.
 MIN_AMP = 0.1
 # A locked pattern is a gait only if some active pair's mean relative phase is further than this
-# from 0: all legs locked in phase (what alpha = 0 gives, SPEC §5.6) is not a gait. pi/4 = an
+# from 0: all legs locked in phase (what alpha = 0 gives, study claim 6) is not a gait. pi/4 = an
 # eighth of a cycle, well outside the scatter of a locked in-phase pattern and well inside the
 # smallest template offset (a third of a cycle, bipod).
 MIN_SPREAD = np.pi / 4
@@ -125,7 +125,7 @@ def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
 
 
 def cpg_phase(o: jax.Array) -> jax.Array:
-    """SPEC's oscillator phase ``atan2(o2, o1)``: (T, L, 2) -> (T, L) [rad] in (-pi, pi].
+    """the study's oscillator phase ``atan2(o2, o1)``: (T, L, 2) -> (T, L) [rad] in (-pi, pi].
 
     With the lab's CPG weights this angle decreases in time (clockwise rotation).
     """
@@ -294,8 +294,9 @@ def forward_speed(pos: jax.Array, yaw0, t: jax.Array, t_start, t_end) -> jax.Arr
     """Speed along a fixed heading between two records [m/s].
 
     pos: (T, 3) [m] body position; yaw0: () [rad] heading that defines "forward" (the caller
-    chooses; ``trial_metrics`` uses the heading at the first record of the trial, SPEC "initial
-    heading"); t: (T,) [s]; t_start, t_end: () [s] (traced ok), matched to the nearest records.
+    chooses; ``trial_metrics`` uses the heading at the first record of the trial, the
+    study's "initial heading"); t: (T,) [s]; t_start, t_end: () [s] (traced ok), matched to
+    the nearest records.
     Returns (displacement(i_end) - displacement(i_start)) . (cos yaw0, sin yaw0) / elapsed time;
     NaN if both times map to the same record.
     """
@@ -410,7 +411,7 @@ def classify_gait(
     min_wave_lag: float = MIN_WAVE_LAG,
     n_lag_grid: int = N_LAG_GRID,
 ) -> GaitClass:
-    """Nearest phase template of a relative phase matrix (SPEC §4 gait types).
+    """Nearest phase template of a relative phase matrix (docs/model.md §6 gait types).
 
     rel_angle, strength: (L, L) from ``relative_phase_matrix``; n_legs: static int (= L);
     active: (L,) bool (traced ok) — only pairs of active legs count, so after an amputation every
@@ -507,7 +508,7 @@ def trial_metrics(
     min_spread: float = MIN_SPREAD,
     fall_up_z: float = FALL_UP_Z,
 ) -> dict:
-    """All SPEC §4 metrics of one trial as a flat dict of arrays.
+    """All docs/model.md §6 metrics of one trial as a flat dict of arrays.
 
     record: {"t": (T,) [s], "o": (T, L, 2), "contact": (T, L) bool, "pos": (T, 3) [m],
     "yaw": (T,) [rad], "up_z": (T,), "alpha": (T, L)}; n_legs = L and dt_rec [s] static;

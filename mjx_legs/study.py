@@ -50,11 +50,11 @@ from mjx_legs import robots
 from mjx_legs import rollout as ro
 from mjx_legs import sensing as sn
 
-# --- Defaults not fixed by SPEC (documented here) -------------------------------------------
+# --- Defaults not fixed by the study (documented here) -------------------------------------------
 
 # Std [rad] of the offset added to each leg joint's initial angle: about 1 degree, small
 # enough that every trial starts standing, large enough that the physics of trials differs
-# beyond the sensor noise (SPEC §3 "small randomization of initial pose").
+# beyond the sensor noise (docs/model.md §5 "small randomization of initial pose").
 DEFAULT_JOINT_JITTER = 0.02
 # Std [rad] of the initial heading (about 3 degrees); speed is measured along the initial
 # heading, so this only varies the world-frame direction of travel.
@@ -65,9 +65,9 @@ DEFAULT_FRICTION = (0.9, 1.1)
 DEFAULT_SAVE_SERIES = 16
 # ... every ``series_every``-th record (1: the full 27 Hz record, needed for gait diagrams).
 DEFAULT_SERIES_EVERY = 1
-# SPEC §3: the amputation happens at 15 s of a 30 s trial.
+# docs/model.md §5: the amputation happens at 15 s of a 30 s trial.
 DEFAULT_AMPUTATION_TIME = 15.0
-SPEC_NOISE = 0.1  # SPEC §1: 10 % sensor noise on every foot-load reading
+STUDY_NOISE = 0.1  # docs/model.md §1: 10 % sensor noise on every foot-load reading
 
 MODES = tuple(m.name.lower() for m in ctl.LearnerMode)  # adaptive, fixed, slow_only, ...
 AMPUTATION_KINDS = ("none", "random", "all")  # or an explicit list of patterns
@@ -92,17 +92,17 @@ class Group:
       list), where it defaults to the number of patterns and trials cycle through them in order.
     mode: learner mode, one of MODES (see :func:`mjx_legs.controller.mode_params`).
     a_slow, a_fast, b_slow, b_fast: the learner's rates As, Af, Bs, Bf, each in [0, 1]
-      (SPEC §1 defaults); "slow_only" / "fast_only" zero Bf / Bs on top of these.
+      (docs/model.md §1 defaults); "slow_only" / "fast_only" zero Bf / Bs on top of these.
     alpha_fixed: feedback strength for mode "fixed" (required there): a number >= 0, a table
       per robot ``{"6" = 0.05, ...}``, or "intact": the mean converged alpha of intact
       adaptive runs of the same robot, filled in by the baselines sweep before it runs
       (:func:`mjx_legs.engine.fixed_alpha_reference`).
-    noise: std of the Gaussian noise on the normalized foot load (>= 0; SPEC: 0.1).
+    noise: std of the Gaussian noise on the normalized foot load (>= 0; the study: 0.1).
     amputation: "none", "random" (count uniform in 1..max_amputated, then that many legs
-      uniformly at random, SPEC §3), "all" (every pattern of 1..max_amputated legs) or a list
+      uniformly at random, model.md §5), "all" (every pattern of 1..max_amputated legs) or a list
       of patterns such as ["L1,R3", "L2"].
     max_amputated: at most this many legs per pattern, 1..n_legs/2 (default n_legs/2).
-    amputation_time: [s], 0 <= time < study.seconds (SPEC: 15 s).
+    amputation_time: [s], 0 <= time < study.seconds (the study: 15 s).
     amputation_mode: "lift" (lifted clear of the ground and held) or "fix" (frozen in place).
     model: the robot's body and sensing (:func:`mjx_legs.rollout.parse_model`): "lab",
       "as_written", or either with +ingredient / -ingredient terms; the default
@@ -117,7 +117,7 @@ class Group:
     b_slow: float = ctl.ControllerParams.b_slow
     b_fast: float = ctl.ControllerParams.b_fast
     alpha_fixed: float | Mapping[int, float] | str | None = None
-    noise: float = SPEC_NOISE
+    noise: float = STUDY_NOISE
     amputation: str | tuple[str, ...] = "none"
     max_amputated: int | None = None
     amputation_time: float = DEFAULT_AMPUTATION_TIME
@@ -387,7 +387,7 @@ def _check_group(g: Group, study: Study, where: str) -> None:
         _fail(where, "mode", g.mode, f"one of {', '.join(MODES)}")
     for field in RATE_FIELDS:
         _check_float(where, field, getattr(g, field), lo=0.0, hi=1.0)
-    _check_float(where, "noise", g.noise, lo=0.0, allowed="a finite number >= 0 (SPEC: 0.1)")
+    _check_float(where, "noise", g.noise, lo=0.0, allowed="a finite number >= 0 (the study: 0.1)")
     try:
         ro.parse_model(g.model)
     except ValueError as e:
@@ -616,7 +616,7 @@ def concat_tables(tables: Sequence[TrialTable]) -> TrialTable:
     return TrialTable(n_legs=tables[0].n_legs, **cols)
 
 
-# Controller fields a study does not vary: the SPEC values of ControllerParams.
+# Controller fields a study does not vary: the study's values of ControllerParams.
 _CONSTANT_CONTROLLER_FIELDS = ("gamma", "signed_error", "mi", "lift_sign")
 
 
@@ -695,7 +695,7 @@ PRESETS = ("quick", "paper")
 # 16-trial intact reference run; one 16-trial tile of 30 s runs in about 12 s there).
 QUICK_ROBOTS = (6,)
 QUICK_TRIALS = {"intact": 32, "amputation": 32, "baselines": 8}
-# paper: SPEC §3 sizes (baselines: 200 trials per mode, like the intact study).
+# paper: docs/model.md §5 sizes (baselines: 200 trials per mode, like the intact study).
 PAPER_TRIALS = {"intact": 200, "amputation": 500, "baselines": 200}
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")
 # Trials of the intact run that sets the baselines' fixed alpha when no intact results are

@@ -18,7 +18,8 @@
 # studies (`<study>-legs<n>.nc`, see `mjx_legs/store.py`) from the directory in the
 # environment variable `MJX_LEGS_RESULTS` (default `results/quick`, what `bash run.sh`
 # writes), draws the figures of the reproduction report and computes the claims table of
-# SPEC §5. Every figure and number comes from `mjx_legs.report` and `mjx_legs.claims`, the
+# the study's claims. Every figure and number comes from `mjx_legs.report` and
+# `mjx_legs.claims`, the
 # same code as `mjx-legs report RESULTS_DIR`; a figure whose study is missing is skipped with
 # the reason.
 #
@@ -134,7 +135,7 @@ except report.Skip as e:
     print(f"skipped sensitivity: {e}")
 
 # %% [markdown]
-# ## Claims of SPEC §5
+# ## The study's claims
 #
 # Each claim is split into measurable parts; each part has a threshold, a 95 % confidence
 # interval and a verdict computed by the rules printed under the table (`mjx_legs/claims.py`).

@@ -1,7 +1,7 @@
-"""The baselines study of SPEC §3 (see mjx_legs/study.py for the study format).
+"""The baselines study of docs/model.md §5 (see mjx_legs/study.py for the study format).
 
     python sweeps/baselines.py --preset quick --out results/quick        # CPU, a few minutes
-    python sweeps/baselines.py --preset paper --out results/paper        # SPEC §3 sizes (GPU)
+    python sweeps/baselines.py --preset paper --out results/paper        # model.md §5 sizes (GPU)
     python sweeps/baselines.py --spec sweeps/baselines.toml --robots 6 --trials 64
 
 Prints a per-robot, per-group summary table at the end (mjx_legs/summary.py). Rerunning the

@@ -1,4 +1,4 @@
-"""The whole study of SPEC §3 in one process: intact, amputation and baselines on every robot.
+"""The whole study of model.md §5 in one process: intact, amputation and baselines on every robot.
 
     python sweeps/paper.py --out results/paper                     # GPU: everything, 4 robots
     python sweeps/paper.py --kinds intact,amputation --out DIR     # the 4 x 700-trial core

@@ -16,7 +16,7 @@ patterns are traced trial parameters; see mjx_legs/study.py). The grid (PRESETS)
 
 Rates are log-spaced, and each plane contains the study's own values (As 0.992, Bs 4e-4,
 Af 0.57, Bf 5e-3, noise 0.1). Each point runs intact and with an amputation at half time (a
-random 1 .. n/2 legs lifted, SPEC §3), ``trials`` seeds per point and condition. Group names
+random 1 .. n/2 legs lifted, model.md §5), ``trials`` seeds per point and condition. Group names
 are ``<plane>-<condition>-<field><value>...``: ``mjx-legs report`` reads the plane from the
 prefix and the axes from the trial coordinates that vary within it, and draws heatmaps of the
 outputs per point (fraction forming a gait, gait-formed time, speed, converged alpha,
@@ -43,7 +43,7 @@ from mjx_legs import engine, robots
 from mjx_legs import study as st
 
 NAME = "sensitivity"
-# Study values of the learner (SPEC §1); every plane passes through them.
+# Study values of the learner (docs/model.md §1); every plane passes through them.
 STUDY_RATES = {f: getattr(ctl.ControllerParams, f) for f in st.RATE_FIELDS}
 
 

@@ -1,4 +1,4 @@
-"""Each controller equation (SPEC §1) against a plain numpy reference, and its invariants."""
+"""Each controller equation (model.md §1) against a plain numpy reference, and its invariants."""
 
 import dataclasses
 
@@ -13,7 +13,7 @@ RNG = np.random.default_rng(0)
 TOL = dict(rtol=1e-5, atol=1e-6)
 
 
-# --- numpy references, written straight from SPEC §1 ----------------------------------------
+# --- numpy references, written straight from model.md §1 ----------------------------------------
 
 
 def np_cpg(a, o, alpha, F, mi=ctl.MI):
@@ -78,7 +78,7 @@ def test_expected_contact_is_high_while_lowering_or_holding():
 
 
 def np_leg_step(state, feedback, F, p):
-    """A whole tick in numpy, in SPEC order: ``feedback`` drives the CPG, ``F`` the error."""
+    """A whole tick in numpy (docs/model.md §1.5): ``feedback`` drives the CPG, ``F`` the error."""
     a, o, psi, ctr, fp, df, ds = state
     alpha = df + ds if p.learn > 0.5 else p.alpha_fixed
     e = abs(fp - F)
@@ -128,7 +128,7 @@ def test_free_running_cpg_runs_at_1p4_hz():
 
 
 def test_mi_018_runs_slower():
-    # SPEC: MI = 0.18 gives about 30 steps a cycle.
+    # The lab's MI = 0.18 gives about 30 steps a cycle.
     assert ctl.free_running_period(0.18) == pytest.approx(30, rel=0.05)
 
 

@@ -7,8 +7,8 @@ import pytest
 
 from mjx_legs import metrics as M
 
-DT = 1.0 / 27.0  # SPEC §1 controller / record rate
-OMEGA = 2 * np.pi * 1.4  # SPEC §1 walking frequency [rad/s]
+DT = 1.0 / 27.0  # docs/model.md §1 controller / record rate
+OMEGA = 2 * np.pi * 1.4  # docs/model.md §1 walking frequency [rad/s]
 PI = np.pi
 WIN = M.window_records(DT)  # 39 records = 2 cycles
 HOLD = M.hold_records(DT)  # 81 records = 3 s
@@ -88,7 +88,7 @@ def gait_time(theta, t, active=None, amp=1.0, t_from=0.0, **kw):
 
 
 def test_lab_cpg_advancing_phase_increases():
-    # SPEC §1 weights with MI = 0.34 and bias 0.01, from o = 0: theta = -atan2(o2, o1) advances.
+    # model.md §1 weights with MI = 0.34 and bias 0.01, from o = 0: theta = -atan2(o2, o1) advances.
     w = 0.18 + 0.34
     o = np.zeros(2)
     hist = []

@@ -120,7 +120,7 @@ def test_notebook_runs_on_the_small_study(small_results, monkeypatch):
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     markdown = [o.data["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {})]
-    assert any(m.startswith("# Claims of SPEC §5") and "| 1a | 4 |" in m for m in markdown)
+    assert any(m.startswith("# The study's claims") and "| 1a | 4 |" in m for m in markdown)
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(images) >= len(report.FIGURES) + 4  # + one per sensitivity plane
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
@@ -139,4 +139,4 @@ def test_report_command_on_the_small_study(small_results, tmp_path, capsys):
         assert f"\n| {claim} | " in claims_md
     index = (tmp_path / "report.md").read_text()
     assert "cpu (cpu)" in index and "## Skipped" not in index
-    assert "Claims of SPEC" in capsys.readouterr().out
+    assert "The study's claims" in capsys.readouterr().out

@@ -343,7 +343,7 @@ def test_intact_claims_fall_back_on_the_baselines_adaptive_group():
 def test_markdown_table_lists_every_claim_and_part():
     rows = claims.evaluate({4: {"intact": fake_dataset(intact_study())}})
     md = claims.to_markdown(rows)
-    assert md.startswith("# Claims of SPEC §5")
+    assert md.startswith("# The study's claims")
     for claim in range(1, 7):
         assert f"| {claim} | {claims.STATEMENTS[claim]}" in md
     assert "| 1a | 4 |" in md and "| 3b | 4 |" in md and "| 5c2 | 4 |" in md
@@ -441,7 +441,7 @@ def test_report_command(tmp_path, capsys):
     res = write_results(tmp_path / "res", with_sensitivity=False)
     assert cli.main(["report", str(res)]) == 0
     assert (res / "report" / "claims.md").exists()
-    assert "Claims of SPEC" in capsys.readouterr().out
+    assert "The study's claims" in capsys.readouterr().out
     with pytest.raises(SystemExit) as e:
         cli.main(["report", str(tmp_path / "missing")])
     assert e.value.code == 2

@@ -1,4 +1,4 @@
-"""The closed loop on the 6-legged robot: invariants, amputation, and the science of SPEC §5.
+"""The closed loop on the 6-legged robot: invariants, amputation, and the study's claims.
 
 One compiled program (a batch of four 30 s trials) serves most tests; a second one (a single
 trial) checks that vmap over trials equals a loop of single trials.
@@ -132,7 +132,7 @@ def test_forward_model_expects_contact_when_foot_is_down(batch):
     late = slice(10 * 27, None)
     g, c = rec.expected[late], rec.contact[late]
     assert g[c].mean() > 0.7, "G is high while the foot is measured on the ground"
-    # By SPEC's definition G is also 1 while a lifted leg is being lowered (the second half of
+    # By the study's definition G is also 1 while a lifted leg is being lowered (the second half of
     # swing), so it is high most of the cycle: it must not be *less* likely with contact.
     assert g[c].mean() >= g[~c].mean()
 
