@@ -231,7 +231,7 @@ def read_attr(path: pathlib.Path, name: str) -> str | None:
 def trials_csv(paths, out: str | os.PathLike) -> pathlib.Path:
     """Per-trial scalar metrics of results files as one CSV (one row per trial and file).
 
-    Columns: study, the trial coordinates (group, model, pattern, ...), every scalar metric,
+    Columns: study (the file's study name), n_legs, the trial coordinates (group, model, pattern, ...), every scalar metric,
     and the leg means of the per-leg metrics (``<name>_mean``). Written atomically.
     """
     import pandas as pd
@@ -239,7 +239,7 @@ def trials_csv(paths, out: str | os.PathLike) -> pathlib.Path:
     frames = []
     for p in paths:
         ds = load(p)
-        cols = {"study": ds.attrs.get("study", pathlib.Path(p).stem)}
+        cols = {"study": pathlib.Path(p).stem.rsplit("-legs", 1)[0], "n_legs": ds.sizes["leg"]}
         for name, var in ds.coords.items():
             if var.dims == ("trial",):
                 cols[name] = var.values
