@@ -1,0 +1,78 @@
+"""The default model's science on the 4-legged robot, CPU-sized, against the as-written model.
+
+What the default gives (REPORT.md, fidelity ablation): its load signal, negative with the foot in
+the air, splits left from right. The contralateral legs of a pair end far from in phase and a
+locked pattern forms within seconds, where the as-written model keeps left and right nearly in
+phase and locks much later. (The trot itself is rare at the default on 4 legs; it is not
+asserted.) Both models run as body variants of one compiled program.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_legs import metrics, robots
+from mjx_legs import rollout as ro
+from mjx_legs import sensing as sn
+
+N_LEGS, TRIALS, SECONDS = 4, 4, 15.0
+# Mean |phase difference| [deg] of L_j and R_j over the last 3 s: at or above SPLIT_DEG the two
+# sides have left the in-phase start. Measured (2-core CPU, 8 trials of 30 s): default 103,
+# as_written 20 on 4 legs; 80 and 9 on 6.
+SPLIT_DEG = 45.0
+MODELS = (ro.DEFAULT_MODEL, "as_written")
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Metrics of TRIALS intact trials per model (keys 0..TRIALS-1), as numpy."""
+    parsed = [ro.parse_model(m) for m in MODELS]
+    bodies = tuple(b for b, _ in parsed)
+    rs = robots.load_set(N_LEGS, bodies)
+    settings = ro.Settings(seconds=SECONDS)
+    rollout = ro.make_rollout(rs, settings)
+    times = settings.record_times()
+
+    def trial(p, key):
+        rec = rollout(p, key)
+        return metrics.rollout_metrics(rec, times, p.disabled, p.amputation_time)
+
+    params = [
+        ro.default_params(rs, body=float(i), sensing=sn.SENSING[s], joint_jitter=0.02)
+        for i, (_, s) in enumerate(parsed)
+        for _ in range(TRIALS)
+    ]
+    keys = jnp.concatenate([jax.random.split(jax.random.key(0), TRIALS)] * len(MODELS))
+    m = jax.jit(jax.vmap(trial))(jax.tree.map(lambda *x: jnp.stack(x), *params), keys)
+    m = {k: np.asarray(v) for k, v in m.items()}
+    return {model: {k: v[i * TRIALS : (i + 1) * TRIALS] for k, v in m.items()}
+            for i, model in enumerate(MODELS)}  # fmt: skip
+
+
+def contralateral_deg(m) -> np.ndarray:
+    """(trials,) mean |phase difference| [deg] between L_j and R_j over the end window."""
+    k = N_LEGS // 2
+    rel = m["rel_phase_end"][:, np.arange(k), np.arange(k) + k]
+    return np.degrees(np.abs(rel)).mean(axis=1)
+
+
+def test_default_splits_left_from_right(runs):
+    default, written = (
+        contralateral_deg(runs[ro.DEFAULT_MODEL]),
+        contralateral_deg(runs["as_written"]),
+    )
+    assert np.mean(default >= SPLIT_DEG) >= 0.75, default
+    assert np.mean(written >= SPLIT_DEG) <= 0.25, written
+
+
+def test_default_locks_a_pattern_within_seconds(runs):
+    t = runs[ro.DEFAULT_MODEL]["gait_time"]
+    assert np.isfinite(t).all(), t
+    assert np.median(t) < np.median(runs["as_written"]["gait_time"]), (
+        t,
+        runs["as_written"]["gait_time"],
+    )
+    assert not runs[ro.DEFAULT_MODEL]["fell"].any() and not runs[ro.DEFAULT_MODEL]["diverged"].any()
