@@ -233,3 +233,56 @@ def figure(rows: list[dict], path: pathlib.Path) -> pathlib.Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def diagram_figure(
+    paths: list[pathlib.Path],
+    path: pathlib.Path,
+    cells_shown=("as_written", "default", "lab"),
+    window_s: float = 4.0,
+) -> pathlib.Path:
+    """Stance/swing diagrams of the first saved trial of some cells, one row per robot, over
+    the last ``window_s`` seconds, each titled with the trial's gait class and speed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjx_legs import plots, store
+
+    by_robot: dict[int, dict[str, tuple]] = {}
+    for p in paths:
+        ds = store.load(p)
+        n = ds.sizes["leg"]
+        for cell in cells_shown:
+            rows = np.flatnonzero(ds["group"].values[ds["series"].values] == cell)
+            if rows.size:
+                by_robot.setdefault(n, {})[cell] = (ds, int(rows[0]))
+    legs = sorted(by_robot)
+    height = 0.5 + 0.18 * sum(legs) + 0.6 * len(legs)
+    fig, axes = plt.subplots(len(legs), len(cells_shown), squeeze=False,
+                             figsize=(4.2 * len(cells_shown), height),
+                             gridspec_kw={"height_ratios": [max(n, 4) for n in legs]})  # fmt: skip
+    for i, n in enumerate(legs):
+        for j, cell in enumerate(cells_shown):
+            ax = axes[i, j]
+            if cell not in by_robot[n]:
+                ax.set_axis_off()
+                continue
+            ds, s = by_robot[n][cell]
+            trial = int(ds["series"].values[s])
+            t = ds["time"].values
+            plots.plot_gait_diagram(
+                ax, t, ds["contact"].values[s], list(ds["leg"].values),
+                window=(t[-1] - window_s, t[-1]),
+            )  # fmt: skip
+            cls = metrics.GAIT_CLASSES[int(ds["gait_class_end"].values[trial])]
+            ax.set_title(
+                f"{n} legs, {cell}: {cls}, {float(ds['speed_end'].values[trial]):+.2f} m/s",
+                fontsize=9,
+            )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

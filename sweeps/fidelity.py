@@ -7,7 +7,7 @@ lab - one ingredient at a time, and the default model, intact adaptive trials on
 Runs two studies (one compiled program per robot each: the cells of the as-written timestep,
 then those of the lab's), resumable like every sweep, then writes ``<out>/fidelity.md`` (the
 table), ``fidelity.json`` (its rows), ``fidelity.png`` (cells x robots: fraction in the
-expected gait, and speed) and ``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
+expected gait, and speed), ``fidelity-diagrams.png`` (stance/swing of a few trials) and ``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
 """
 
 from __future__ import annotations
@@ -86,6 +86,7 @@ def main(argv=None) -> int:
     (args.out / "fidelity.md").write_text(fidelity.markdown(rows))
     (args.out / "fidelity.json").write_text(json.dumps(rows, indent=1))
     fidelity.figure(rows, args.out / "fidelity.png")
+    fidelity.diagram_figure(paths, args.out / "fidelity-diagrams.png")
     for n in sorted({r["n_legs"] for r in rows}):
         mine = [p for p in paths if p.name.endswith(f"-legs{n}.nc")]
         store.trials_csv(mine, args.out / f"fidelity-trials-legs{n}.csv")
