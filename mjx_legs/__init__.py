@@ -6,8 +6,9 @@ import io
 __version__ = "0.1.0"
 
 # mujoco.mjx probes for its optional MuJoCo Warp backend on import and prints "Failed to import
-# warp" and "Failed to import mujoco_warp" when the warp package is absent. mjx_legs uses MJX's JAX implementation,
-# so the message is noise: import MJX once here with those lines dropped, anything else kept.
+# warp" and "Failed to import mujoco_warp" when the warp package is absent. mjx_legs uses MJX's
+# JAX implementation, so the messages are noise: import MJX once here with those lines dropped,
+# anything else kept.
 _out = io.StringIO()
 with contextlib.redirect_stdout(_out):
     from mujoco import mjx as _mjx  # noqa: F401

@@ -32,6 +32,16 @@ def _nonneg(name):
     return parse
 
 
+def _positive(name):
+    def parse(text):
+        v = _nonneg(name)(text)
+        if v <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
+        return v
+
+    return parse
+
+
 def _positive_int(name):
     def parse(text):
         try:
@@ -46,18 +56,40 @@ def _positive_int(name):
 
 
 def _legs(text):
+    # argparse names the option itself ("argument --legs: ..."): the message says the rest.
     try:
-        return robots.validate_leg_count(int(text))
-    except ValueError as e:
+        n = int(text)
+    except ValueError:
         raise argparse.ArgumentTypeError(
-            f"--legs: {e}" if "leg count" in str(e) else str(e)
+            f"the leg count must be an even integer >= 4 (e.g. 4, 6, 8, 20), got {text!r}"
         ) from None
+    try:
+        return robots.validate_leg_count(n)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _model(text):
+    from mjx_legs import rollout as ro
+
+    try:
+        ro.parse_model(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 def add_trial_arguments(p: argparse.ArgumentParser, *, seconds=30.0, at=15.0) -> None:
     """The options that describe one trial (read back by :func:`trial_params`)."""
     p.add_argument("--legs", type=_legs, default=6, help="even leg count >= 4 (study: 4, 6, 8, 20)")
-    p.add_argument("--seconds", type=_nonneg("--seconds"), default=seconds, help="simulated [s]")
+    p.add_argument("--seconds", type=_positive("--seconds"), default=seconds, help="simulated [s]")
+    p.add_argument(
+        "--model",
+        type=_model,
+        default=None,
+        help="body and sensing (docs/model.md), e.g. lab, as_written, lab-servo "
+        "(default: lab-body_joint)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--amputate", default="", help="legs to disable, e.g. L1,R2")
     p.add_argument("--at", type=_nonneg("--at"), default=at, help="amputation time [s]")
@@ -89,9 +121,18 @@ def _add_walk(sub):
     p.set_defaults(func=walk)
 
 
+def trial_robot(args) -> robots.Robot:
+    """The robot of ``args``: its leg count and the body variant its model names."""
+    from mjx_legs import rollout as ro
+
+    body, _ = ro.parse_model(args.model or ro.DEFAULT_MODEL)
+    return robots.load_robot(args.legs, body)
+
+
 def trial_params(args, robot):
     """Host-side validation and construction of one trial's parameters (no JAX tracing)."""
     from mjx_legs import rollout as ro
+    from mjx_legs import sensing as sn
 
     rates = {k: getattr(args, k) for k in ("a_slow", "a_fast", "b_slow", "b_fast")}
     rates = {k: v for k, v in rates.items() if v is not None}
@@ -101,9 +142,11 @@ def trial_params(args, robot):
     if disabled.any() and args.at >= args.seconds:
         raise ValueError(f"--at {args.at} s is not before the end of the trial ({args.seconds} s)")
     mode = ro.AmputationMode.NAMES.index(args.hold)
+    _, sensing = ro.parse_model(args.model or ro.DEFAULT_MODEL)
     return ro.default_params(
         robot,
         controller=cparams,
+        sensing=sn.SENSING[sensing],
         disabled=disabled,
         amputation_time=args.at,
         amputation_mode=mode,
@@ -112,7 +155,7 @@ def trial_params(args, robot):
 
 
 def walk(args) -> int:
-    robot = robots.load_robot(args.legs)
+    robot = trial_robot(args)
     params = trial_params(args, robot)  # every check happens before jax compiles anything
 
     import jax
@@ -144,8 +187,9 @@ def walk(args) -> int:
     names = robot.leg_names
     amp_t = args.at if params.disabled.any() else None
     print(
-        f"{robot.n_legs}-legged robot, {args.trials} trial(s) x {args.seconds:g} s, "
-        f"learner {args.learner}; compile {t_compile:.1f} s, run {t_run:.1f} s "
+        f"{robot.n_legs}-legged robot, model {args.model or ro.DEFAULT_MODEL}, "
+        f"{args.trials} trial(s) x {args.seconds:g} s, learner {args.learner}; "
+        f"compile {t_compile:.1f} s, run {t_run:.1f} s "
         f"({steps / t_run:,.0f} physics steps/s on {jax.devices()[0].device_kind})"
     )
     summaries = []

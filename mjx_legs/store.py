@@ -231,8 +231,9 @@ def read_attr(path: pathlib.Path, name: str) -> str | None:
 def trials_csv(paths, out: str | os.PathLike) -> pathlib.Path:
     """Per-trial scalar metrics of results files as one CSV (one row per trial and file).
 
-    Columns: study (the file's study name), n_legs, the trial coordinates (group, model, pattern, ...), every scalar metric,
-    and the leg means of the per-leg metrics (``<name>_mean``). Written atomically.
+    Columns: study (the file's study name), n_legs, the trial coordinates (group, model,
+    pattern, ...), every scalar metric, and the leg means of the per-leg metrics
+    (``<name>_mean``). Written atomically.
     """
     import pandas as pd
 

@@ -489,9 +489,9 @@ def add_cli(sub) -> None:
 
 
 def video(args) -> int:
-    from mjx_legs import cli, robots
+    from mjx_legs import cli
 
-    robot = robots.load_robot(args.legs)
+    robot = cli.trial_robot(args)
     out = args.out or pathlib.Path("results/video") / f"legs{robot.n_legs}.mp4"
     # Every check before jax compiles anything: parameters, format and writer, GL backend.
     params = cli.trial_params(args, robot)

@@ -27,6 +27,9 @@ def no_compile(monkeypatch):
         (["--Bf", "1.5"], "b_fast must be in [0, 1], got 1.5"),
         (["--noise", "-1"], "--noise"),
         (["--amputate", "L1", "--at", "40", "--seconds", "30"], "--at 40.0 s is not before"),
+        (["--seconds", "0"], "--seconds must be a finite number > 0, got '0'"),
+        (["--model", "labx"], "unknown model 'labx'"),
+        (["--model", "lab-wheels"], "unknown ingredient 'wheels'"),
     ],
 )
 def test_walk_rejects_bad_input_before_compiling(capsys, argv, message):
@@ -34,3 +37,12 @@ def test_walk_rejects_bad_input_before_compiling(capsys, argv, message):
         cli.main(["walk", *argv])
     assert exit_.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_leg_count_messages_name_the_option_once(capsys):
+    for bad in ("5", "abc"):
+        with pytest.raises(SystemExit):
+            cli.main(["walk", "--legs", bad])
+        error = capsys.readouterr().err.strip().splitlines()[-1]  # after the usage lines
+        assert error.count("--legs") == 1, error
+        assert "even" in error and bad in error, error
