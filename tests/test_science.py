@@ -16,10 +16,11 @@ from mjx_legs import metrics, robots
 from mjx_legs import rollout as ro
 from mjx_legs import sensing as sn
 
-N_LEGS, TRIALS, SECONDS = 4, 4, 15.0
-# Mean |phase difference| [deg] of L_j and R_j over the last 3 s: at or above SPLIT_DEG the two
-# sides have left the in-phase start. Measured (2-core CPU, 8 trials of 30 s): default 103,
-# as_written 20 on 4 legs; 80 and 9 on 6.
+N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
+# Mean |phase difference| [deg] of L_j and R_j over the last 3 s of 30 s: at or above SPLIT_DEG
+# the two sides have left the in-phase start. Measured per trial (2-core CPU, 8 trials, 4 legs):
+# default 88-126, as_written 3-38. After only 15 s the default's split is not complete yet
+# (31-76 in 4 trials).
 SPLIT_DEG = 45.0
 MODELS = (ro.DEFAULT_MODEL, "as_written")
 
