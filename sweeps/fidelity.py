@@ -7,7 +7,8 @@ lab - one ingredient at a time, and the default model, intact adaptive trials on
 Runs two studies (one compiled program per robot each: the cells of the as-written timestep,
 then those of the lab's), resumable like every sweep, then writes ``<out>/fidelity.md`` (the
 table), ``fidelity.json`` (its rows), ``fidelity.png`` (cells x robots: fraction in the
-expected gait, and speed), ``fidelity-diagrams.png`` (stance/swing of a few trials) and ``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
+expected gait, and speed), ``fidelity-diagrams.png`` (stance/swing of a few trials) and
+``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
 """
 
 from __future__ import annotations
