@@ -763,6 +763,10 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str) -> argparse.Argume
     parser.add_argument("--name", help="study name (output files <name>-legs<n>.nc)")
     parser.add_argument("--save-series", type=int, help="series for the first N per group")
     parser.add_argument(
+        "--model", help="every group's body and sensing, e.g. as_written, lab (docs/model.md)"
+    )
+    parser.add_argument("--substeps", type=int, help="physics steps per 1/27 s tick (default 8)")
+    parser.add_argument(
         "--out", type=pathlib.Path, default=pathlib.Path("results"), help="output directory"
     )
     parser.add_argument("--chunk-size", type=int, help="trials per chunk file")
@@ -794,6 +798,10 @@ def from_args(kind: str, args: argparse.Namespace) -> Study:
             top[field] = getattr(args, opt)
     if args.save_series is not None:
         top["save_series"] = args.save_series
+    if getattr(args, "substeps", None) is not None:
+        top["substeps"] = args.substeps
+    if getattr(args, "model", None) is not None:
+        top["groups"] = tuple(dataclasses.replace(g, model=args.model) for g in study.groups)
     study = dataclasses.replace(study, **top)
     if args.trials is not None:
         study = with_trials(study, args.trials)

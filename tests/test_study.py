@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_legs import engine, store, summary
+from mjx_legs import engine, robots, store, summary
 from mjx_legs import rollout as ro
 from mjx_legs import study as st
 
@@ -523,3 +523,33 @@ def test_fixed_alpha_from_intact_results(no_compile, tmp_path):
         assert alpha == {4: pytest.approx(expected)}
     with pytest.raises(FileNotFoundError, match="legs6"):
         engine.fixed_alpha_reference(st.preset("quick", "baselines"), tmp_path, intact=tmp_path)
+
+
+def test_model_names_expand_to_body_and_sensing():
+    """Each group's model names a body variant and a sensing map; one table holds several."""
+    s = st.Study(
+        name="m",
+        robots=(4,),
+        groups=(
+            st.Group(name="a", trials=2),
+            st.Group(name="b", trials=1, model="as_written"),
+            st.Group(name="c", trials=1, model="as_written+sensing"),
+        ),
+    )
+    t = st.expand(st.validate(s), 4)
+    assert list(t.body) == [robots.DEFAULT_BODY] * 2 + ["as_written"] * 2
+    assert list(t.sensing) == ["lab", "lab", "as_written", "lab"]
+    assert t.bodies == (robots.DEFAULT_BODY, "as_written")
+    p = t.params(np.array([1, 3]))
+    np.testing.assert_array_equal(p.body, [0.0, 1.0])
+    np.testing.assert_array_equal(p.sensing.per_weight, [0.0, 0.0])  # both rows: lab sensing
+    np.testing.assert_array_equal(t.params().sensing.per_weight, [0, 0, 1, 0])
+    with pytest.raises(st.StudyError, match="group\\[0\\].model = 'lab-wheels'"):
+        st.validate(
+            dataclasses.replace(s, groups=(st.Group(name="x", trials=1, model="lab-wheels"),))
+        )
+
+
+def test_sweep_options_set_every_groups_model_and_substeps():
+    s = st.from_args("baselines", _args("baselines", "--model", "as_written", "--substeps", "4"))
+    assert {g.model for g in s.groups} == {"as_written"} and s.substeps == 4
