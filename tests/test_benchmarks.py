@@ -17,7 +17,6 @@ import pytest
 from benchmarks import bench, cpu_peer, physics_profile
 from mjx_legs import controller as ctl
 from mjx_legs import rollout as rl
-from mjx_legs.robots import load_robot
 
 LEGS = 4
 # 10 ticks: round(0.37 s x 27 Hz) = 10 = bench.CHECK_TICKS, so the smoke run's batch-1
@@ -100,7 +99,7 @@ def test_harness_runs_end_to_end(smoke):
 
 def test_unrolled_substeps_compute_the_same_trial(smoke):
     """Settings.unroll changes the loop structure, not the arithmetic."""
-    robot = load_robot(LEGS)
+    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
     args = bench.call_args(robot, 2)
     base = bench.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
     unrolled = bench.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
@@ -155,9 +154,9 @@ def test_peer_agrees_with_mjx(mode, smoke):
 
 def test_agreement_check_can_fail():
     """A 10 % different feedback strength in the peer is caught: the bounds are not vacuous."""
-    robot = load_robot(LEGS)
+    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
     c = bench.compile_rollout(LEGS, SETTINGS, 1)
-    params = rl.default_params(
+    params = cpu_peer.peer_params(
         robot, noise_std=0.0, controller=ctl.mode_params("fixed", alpha_fixed=bench.CHECK_ALPHA)
     )
     wrong = dataclasses.replace(
@@ -169,8 +168,8 @@ def test_agreement_check_can_fail():
 
 
 def test_peer_does_not_depend_on_threads():
-    robot = load_robot(LEGS)
-    params = rl.default_params(robot)  # with sensor noise: per-trial streams must follow trials
+    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
+    params = cpu_peer.peer_params(robot)  # with sensor noise: per-trial streams must follow trials
     one = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 1).record
     two = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 2).record
     for f in dataclasses.fields(rl.Record):
@@ -179,8 +178,8 @@ def test_peer_does_not_depend_on_threads():
 
 def test_process_peer_runs_the_same_trials():
     """The process-pool peer splits trials over workers; each trial is the thread peer's."""
-    robot = load_robot(LEGS)
-    params = rl.default_params(robot)
+    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
+    params = cpu_peer.peer_params(robot)
     ref = cpu_peer.run_peer(robot, SETTINGS, params, range(3), 1).record
     runs = cpu_peer.run_peer_processes(LEGS, SETTINGS, params, range(3), 2, repeats=2)
     assert len(runs) == 2
