@@ -24,6 +24,7 @@ import functools
 import hashlib
 import math
 import pathlib
+import re
 
 import mujoco
 import numpy as np
@@ -484,7 +485,7 @@ STUDY_ROBOTS = (4, 6, 8, 20)
 # --- Body variants by name ------------------------------------------------------------------
 # "as_written" or "lab", optionally followed by "+ingredient" (take the lab's value) or
 # "-ingredient" (keep the as-written value) terms, e.g. "as_written+servo", "lab-contact".
-BODY_BASES = {"as_written": frozenset(), "lab": frozenset(BODY_INGREDIENTS)}
+BODY_BASES = ("as_written", "lab")
 # The default body, chosen by the rule in docs/model.md (the study's text first, the lab's
 # code second): the lab's body, except the inter-segment joint, which the study describes
 # as passive with about +-0.3 rad of travel (the lab's code holds it nearly rigid).
@@ -493,26 +494,30 @@ DEFAULT_BODY = "lab-body_joint"
 COMMITTED_BODIES = (DEFAULT_BODY, "as_written", "lab")
 
 
-def body_ingredients(name: str) -> frozenset[str]:
-    """The lab ingredients of a body variant name (raises ValueError naming what is wrong)."""
-    import re
-
+def parse_ingredients(name: str, allowed: tuple[str, ...], kind: str) -> frozenset[str]:
+    """The lab ingredients a name switches on: "as_written" (none) or "lab" (all of ``allowed``),
+    then "+ingredient" / "-ingredient" terms. Raises ValueError naming the ``kind`` and value."""
     parts = re.split(r"([+-])", str(name))
     base, terms = parts[0], list(zip(parts[1::2], parts[2::2], strict=True))
     if base not in BODY_BASES:
         raise ValueError(
-            f"unknown body {name!r}: it must start with one of {', '.join(BODY_BASES)}, "
-            f"optionally followed by +ingredient or -ingredient ({', '.join(BODY_INGREDIENTS)})"
+            f"unknown {kind} {name!r}: it must start with one of {', '.join(BODY_BASES)}, "
+            f"optionally followed by +ingredient or -ingredient ({', '.join(allowed)})"
         )
-    out = set(BODY_BASES[base])
+    out = set(allowed) if base == "lab" else set()
     for sign, ingredient in terms:
-        if ingredient not in BODY_INGREDIENTS:
+        if ingredient not in allowed:
             raise ValueError(
-                f"unknown body ingredient {ingredient!r} in {name!r}; allowed: "
-                f"{', '.join(BODY_INGREDIENTS)}"
+                f"unknown {kind} ingredient {ingredient!r} in {name!r}; allowed: "
+                f"{', '.join(allowed)}"
             )
         (out.add if sign == "+" else out.discard)(ingredient)
     return frozenset(out)
+
+
+def body_ingredients(name: str) -> frozenset[str]:
+    """The lab ingredients of a body variant name (raises ValueError naming what is wrong)."""
+    return parse_ingredients(name, tuple(BODY_INGREDIENTS), "body")
 
 
 def body_name(ingredients: frozenset[str] | set[str]) -> str:

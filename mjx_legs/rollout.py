@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Callable
 
 import jax
@@ -171,21 +170,7 @@ def parse_model(name: str) -> tuple[str, str]:
     terms over MODEL_INGREDIENTS ("sensing" and the body ingredients), e.g. "lab-servo" or
     "as_written+sensing". Raises ``ValueError`` naming what is wrong.
     """
-    parts = re.split(r"([+-])", str(name))
-    base, terms = parts[0], list(zip(parts[1::2], parts[2::2], strict=True))
-    if base not in rb.BODY_BASES:
-        raise ValueError(
-            f"unknown model {name!r}: it must start with one of {', '.join(rb.BODY_BASES)}, "
-            f"optionally followed by +ingredient or -ingredient ({', '.join(MODEL_INGREDIENTS)})"
-        )
-    on = set(MODEL_INGREDIENTS) if base == "lab" else set()
-    for sign, ingredient in terms:
-        if ingredient not in MODEL_INGREDIENTS:
-            raise ValueError(
-                f"unknown ingredient {ingredient!r} in model {name!r}; allowed: "
-                f"{', '.join(MODEL_INGREDIENTS)}"
-            )
-        (on.add if sign == "+" else on.discard)(ingredient)
+    on = rb.parse_ingredients(name, MODEL_INGREDIENTS, "model")
     sensing = "lab" if "sensing" in on else "as_written"
     return rb.body_name(on - {"sensing"}), sensing
 

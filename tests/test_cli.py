@@ -29,7 +29,7 @@ def no_compile(monkeypatch):
         (["--amputate", "L1", "--at", "40", "--seconds", "30"], "--at 40.0 s is not before"),
         (["--seconds", "0"], "--seconds must be a finite number > 0, got '0'"),
         (["--model", "labx"], "unknown model 'labx'"),
-        (["--model", "lab-wheels"], "unknown ingredient 'wheels'"),
+        (["--model", "lab-wheels"], "unknown model ingredient 'wheels'"),
     ],
 )
 def test_walk_rejects_bad_input_before_compiling(capsys, argv, message):
