@@ -207,18 +207,14 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     """mjx_legs.executables: a stored program is loaded instead of traced and compiled, and
     computes the same bits; an unreadable entry is recompiled over, not trusted."""
     monkeypatch.setenv(executables.ENV, str(tmp_path))
-    robot, settings = robots.load_robot(4), STUDY.settings()
     table = st.expand(STUDY, 4)
+    # The engine's own key for this robot (a RobotSet of the table's bodies), so a program an
+    # earlier test compiled in this process is reused. A CPU executable that JAX's persistent
+    # compilation cache served instead serializes without all of its code ("Function ... not
+    # found" when the stored copy runs): an open problem of the store.
+    robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     devices = jax.local_devices()[:1]
-    # A CPU executable that JAX's persistent compilation cache served (an earlier test compiled
-    # the same program) serializes without all of its code: loading it then fails with
-    # "Function ... not found". Compile this one afresh (an open problem of the store).
-    enabled = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
-        (exe,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
-    finally:
-        jax.config.update("jax_enable_compilation_cache", enabled)
+    (exe,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
     args = engine._args(table, np.arange(TILE))
     name = engine._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
     assert executables.save(name, exe) == tmp_path / f"{name}.exe"
