@@ -53,7 +53,8 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
-from mjx_legs import metrics, summary
+from mjx_legs.analysis import summary
+from mjx_legs.core import metrics
 
 # --- Thresholds (each is a reading of a phrase of one of the study's claims) --------------
 

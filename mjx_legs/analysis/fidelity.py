@@ -1,111 +1,23 @@
-"""The fidelity ablation: which modelling ingredient makes (or breaks) the gaits.
+"""The fidelity ablation's table: the measures of each cell from its results files.
 
-From "as_written" (the model as first implemented) one lab ingredient is added at a time;
-from "lab" (lab-faithful in every ingredient) one is left out at a time. Ingredients are the
-sensing map, the body ingredients of :mod:`mjx_legs.robots` (legs, servo, contact,
-body_joint) and the physics timestep; a last cell is the default model. Every cell is an
-intact, adaptive trial group at the study's learner rates. Cells of one timestep form one
-study (one compiled program per robot: the body variants are stacked, sensing is traced), so
-the ablation compiles two programs per robot.
-
-This module defines the cells and their studies, and turns results files into the ablation
-table and figures. ``sweeps/fidelity.py`` runs it.
+The cells and their studies are :mod:`mjx_legs.study.fidelity`; the figures
+:mod:`mjx_legs.presentation.fidelity`. ``sweeps/fidelity.py`` runs the ablation.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 
 import numpy as np
 
-from mjx_legs import metrics
-from mjx_legs import rollout as ro
-from mjx_legs import study as st
+from mjx_legs.core import metrics
+from mjx_legs.study import fidelity as ablation
+from mjx_legs.study import store
 
-# Substeps per 1/27 s tick: as first written and the default (4.63 ms), and the nearest to the
-# lab's 0.01 s (9.26 ms).
-AS_WRITTEN_SUBSTEPS = 8
-LAB_SUBSTEPS = 4
-INGREDIENTS = (*ro.MODEL_INGREDIENTS, "timestep")
 # The gait each robot is expected to show (the study's claim 2). Waves count in either
 # direction here; the direction is reported separately.
 EXPECTED_GAIT = {4: ("trot",), 6: ("bipod",), 8: ("wave_forward", "wave_backward")}
 EXPECTED_GAIT_LARGE = ("wave_forward", "wave_backward")
-
-
-@dataclasses.dataclass(frozen=True)
-class Cell:
-    """One cell of the ablation: a group name, the model it runs and its substeps."""
-
-    name: str
-    model: str
-    substeps: int
-
-
-def cells() -> tuple[Cell, ...]:
-    """The ablation's cells in table order: as_written, +each ingredient, lab, -each, and
-    the default (the lab's model with the study's body joints at the default timestep)."""
-    out = [Cell("as_written", "as_written", AS_WRITTEN_SUBSTEPS)]
-    for i in INGREDIENTS:
-        if i == "timestep":
-            out.append(Cell("add-timestep", "as_written", LAB_SUBSTEPS))
-        else:
-            out.append(Cell(f"add-{i}", f"as_written+{i}", AS_WRITTEN_SUBSTEPS))
-    out.append(Cell("lab", "lab", LAB_SUBSTEPS))
-    for i in INGREDIENTS:
-        if i == "timestep":
-            out.append(Cell("drop-timestep", "lab", AS_WRITTEN_SUBSTEPS))
-        else:
-            out.append(Cell(f"drop-{i}", f"lab-{i}", LAB_SUBSTEPS))
-    out.append(Cell("default", ro.DEFAULT_MODEL, ro.Settings.substeps))
-    return tuple(out)
-
-
-PRESETS = {
-    # CPU: the 4-legged robot, 2 trials per cell, 8 s (two programs, about 2-3 min on 2 cores).
-    "quick": dict(robots=(4,), trials=2, seconds=8.0, save_series=1),
-    # GPU: the four robots, 64 trials per cell, 30 s.
-    "paper": dict(robots=(4, 6, 8, 20), trials=64, seconds=30.0, save_series=2),
-}
-
-
-def studies(
-    preset: str = "quick",
-    *,
-    robots: tuple[int, ...] | None = None,
-    trials: int | None = None,
-    seconds: float | None = None,
-    seed: int = 0,
-) -> list[st.Study]:
-    """The ablation's studies (one per substeps value), validated."""
-    if preset not in PRESETS:
-        raise st.StudyError(f"fidelity preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-    p = dict(PRESETS[preset])
-    p["robots"] = robots or p["robots"]
-    p["trials"] = trials or p["trials"]
-    p["seconds"] = seconds or p["seconds"]
-    out = []
-    for substeps in (AS_WRITTEN_SUBSTEPS, LAB_SUBSTEPS):
-        groups = tuple(
-            st.Group(name=c.name, trials=p["trials"], model=c.model)
-            for c in cells()
-            if c.substeps == substeps
-        )
-        study = st.Study(
-            name=f"fidelity-substeps{substeps}",
-            groups=groups,
-            robots=tuple(p["robots"]),
-            seed=seed,
-            seconds=p["seconds"],
-            substeps=substeps,
-            save_series=p["save_series"],
-        )
-        out.append(st.validate(study, "fidelity"))
-    return out
-
-
-# --- Analysis ---------------------------------------------------------------------------------
 
 
 def expected_gaits(n_legs: int) -> tuple[str, ...]:
@@ -160,9 +72,7 @@ def cell_row(ds, group: str) -> dict:
 
 def table(paths: list[pathlib.Path]) -> list[dict]:
     """Rows of every cell of every robot from the ablation's results files, in cell order."""
-    from mjx_legs import store
-
-    order = {c.name: i for i, c in enumerate(cells())}
+    order = {c.name: i for i, c in enumerate(ablation.cells())}
     rows = []
     for p in paths:
         ds = store.load(p)
@@ -195,94 +105,3 @@ def markdown(rows: list[dict]) -> str:
             f"| {r['contra_abs_deg']:.0f}° | {r['ipsi_deg']:+.0f}° |"
         )
     return head + "\n".join(lines) + "\n"
-
-
-def figure(rows: list[dict], path: pathlib.Path) -> pathlib.Path:
-    """Two heatmaps, cells x robots: fraction of trials in the expected gait, and mean speed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = [c.name for c in cells()]
-    legs = sorted({r["n_legs"] for r in rows})
-    grid = {(r["cell"], r["n_legs"]): r for r in rows}
-    names = [n for n in names if any((n, k) in grid for k in legs)]
-    fig, axes = plt.subplots(1, 2, figsize=(2.2 + 1.3 * len(legs) * 2, 0.42 * len(names) + 1.6))
-    for ax, key, title, cmap, lim in (
-        (axes[0], "expected", "fraction in the expected gait", "viridis", (0, 1)),
-        (axes[1], "speed_mean", "mean forward speed [m/s]", "RdBu", None),
-    ):
-        z = np.array(
-            [[grid[(n, k)][key] if (n, k) in grid else np.nan for k in legs] for n in names]
-        )
-        if lim is None:
-            v = np.nanmax(np.abs(z)) or 1.0
-            lim = (-v, v)
-        im = ax.imshow(z, cmap=cmap, vmin=lim[0], vmax=lim[1], aspect="auto")
-        for (i, j), v in np.ndenumerate(z):
-            if np.isfinite(v):
-                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=8,
-                        color="w" if key == "expected" and v < 0.5 else "k")  # fmt: skip
-        ax.set_xticks(range(len(legs)), [f"{k} legs" for k in legs])
-        ax.set_yticks(range(len(names)), names)
-        ax.set_title(title, fontsize=10)
-        fig.colorbar(im, ax=ax, shrink=0.8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def diagram_figure(
-    paths: list[pathlib.Path],
-    path: pathlib.Path,
-    cells_shown=("as_written", "default", "lab"),
-    window_s: float = 4.0,
-) -> pathlib.Path:
-    """Stance/swing diagrams of the first saved trial of some cells, one row per robot, over
-    the last ``window_s`` seconds, each titled with the trial's gait class and speed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from mjx_legs import plots, store
-
-    by_robot: dict[int, dict[str, tuple]] = {}
-    for p in paths:
-        ds = store.load(p)
-        n = ds.sizes["leg"]
-        for cell in cells_shown:
-            rows = np.flatnonzero(ds["group"].values[ds["series"].values] == cell)
-            if rows.size:
-                by_robot.setdefault(n, {})[cell] = (ds, int(rows[0]))
-    legs = sorted(by_robot)
-    height = 0.5 + 0.18 * sum(legs) + 0.6 * len(legs)
-    fig, axes = plt.subplots(len(legs), len(cells_shown), squeeze=False,
-                             figsize=(4.2 * len(cells_shown), height),
-                             gridspec_kw={"height_ratios": [max(n, 4) for n in legs]})  # fmt: skip
-    for i, n in enumerate(legs):
-        for j, cell in enumerate(cells_shown):
-            ax = axes[i, j]
-            if cell not in by_robot[n]:
-                ax.set_axis_off()
-                continue
-            ds, s = by_robot[n][cell]
-            trial = int(ds["series"].values[s])
-            t = ds["time"].values
-            plots.plot_gait_diagram(
-                ax, t, ds["contact"].values[s], list(ds["leg"].values),
-                window=(t[-1] - window_s, t[-1]),
-            )  # fmt: skip
-            cls = metrics.GAIT_CLASSES[int(ds["gait_class_end"].values[trial])]
-            ax.set_title(
-                f"{n} legs, {cell}: {cls}, {float(ds['speed_end'].values[trial]):+.2f} m/s",
-                fontsize=9,
-            )
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path

@@ -18,8 +18,8 @@ from collections.abc import Mapping
 import numpy as np
 import xarray as xr
 
-from mjx_legs import store
-from mjx_legs.metrics import GAIT_CLASSES
+from mjx_legs.core.metrics import GAIT_CLASSES
+from mjx_legs.study import store
 
 # [m/s] a walking robot moves forward faster than this over the last 3 s: 2 cm/s, about a
 # tenth of the 6-legged robot's intact speed and well above the drift of a robot that only

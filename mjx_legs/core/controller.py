@@ -167,7 +167,7 @@ def motor_commands(
     """CPG outputs ``o`` (2,) -> (psi (), commands (3,) = TC, CTr, FTi in [-1, 1]).
 
     TC follows the smoothed o1; CTr and FTi lift the leg only while o2 > 0 (swing).
-    Positive TC moves the foot forward, positive CTr lifts it (see :mod:`mjx_legs.robots`).
+    Positive TC moves the foot forward, positive CTr lifts it (see :mod:`mjx_legs.core.robots`).
     """
     psi = (1.0 - PSI_SMOOTHING) * o[0] + PSI_SMOOTHING * psi_prev
     tc = lift_sign * TC_GAIN * jnp.sin(TC_FREQ * psi)

@@ -29,7 +29,7 @@ import re
 import mujoco
 import numpy as np
 
-MODELS_DIR = pathlib.Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
 
 # --- Geometry shared by every body variant [m] ---------------------------------------------
 SEGMENT_SIZE = (0.31, 0.22, 0.12)  # length, width, height (height reduced, see module doc)
@@ -61,7 +61,7 @@ class Body:
 
     Every variant has the same kinematic tree, joints, actuators and sensors, so variants of
     one leg count differ only in numbers and run side by side in one compiled program
-    (:func:`mjx_legs.rollout.make_rollout` with a :class:`RobotSet`).
+    (:func:`mjx_legs.core.rollout.make_rollout` with a :class:`RobotSet`).
 
     Masses [kg]: segment (box), shoulder (a link rigidly fixed to the segment at each leg,
     ``shoulder_length`` [m] long, which moves the leg outward), coxa, femur, tibia, foot.
@@ -401,7 +401,7 @@ def servo_command(
 
     target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; ranges: (3, 2) [rad].
     A position servo takes the target angle; the lab's velocity servo a torque (the law of
-    :func:`mjx_legs.rollout.servo_torque`, which the tests check against this one).
+    :func:`mjx_legs.core.rollout.servo_torque`, which the tests check against this one).
     """
     target = np.broadcast_to(np.asarray(target, float), np.shape(q))
     if body.servo == "position":

@@ -10,11 +10,11 @@ One controller tick (1/27 s):
 1. physics: ``substeps`` MJX steps with the joint targets of the previous tick held (a
    velocity servo recomputes its torque from the joint state at every step: servo_torque);
 2. sensing: each foot's touch force -> a noisy reading -> the CPG's feedback and the error's
-   load (:mod:`mjx_legs.sensing`);
+   load (:mod:`mjx_legs.core.sensing`);
 3. control: every leg's controller ticks independently (``vmap`` over legs) and issues new
    joint targets; legs disabled by an amputation keep their frozen state and a fixed posture.
 
-Body variants of one leg count (a :class:`mjx_legs.robots.RobotSet`) share one program: their
+Body variants of one leg count (a :class:`mjx_legs.core.robots.RobotSet`) share one program: their
 MJX models are stacked along the fields that differ, and each trial picks its own
 (``TrialParams.body``).
 """
@@ -31,10 +31,10 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_legs import controller as ctl
-from mjx_legs import robots as rb
-from mjx_legs import sensing as sn
-from mjx_legs.robots import Robot, RobotSet
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import robots as rb
+from mjx_legs.core import sensing as sn
+from mjx_legs.core.robots import Robot, RobotSet
 
 # A foot counts as "on the ground" (for duty factors and gait diagrams) when its touch sensor
 # reads more than this fraction of the weight per leg; below it the foot is only grazing.
@@ -133,8 +133,8 @@ class Settings:
 class TrialParams:
     """Traced parameters of one trial. Leaves are scalars except ``disabled`` (L,).
 
-    controller: learner mode and rates (see :class:`mjx_legs.controller.ControllerParams`).
-    sensing: the load signals' map (see :class:`mjx_legs.sensing.SensingParams`).
+    controller: learner mode and rates (see :class:`mjx_legs.core.controller.ControllerParams`).
+    sensing: the load signals' map (see :class:`mjx_legs.core.sensing.SensingParams`).
     body: index of the trial's body variant in the rollout's RobotSet (a whole number).
     noise_std: std of the Gaussian noise on each foot-load reading (the study: 0.1).
     disabled: (L,) 1.0 for legs disabled at ``amputation_time`` [s], else 0.0.
@@ -159,7 +159,7 @@ class TrialParams:
 # --- Named models: a body variant and a sensing map -----------------------------------------
 
 MODEL_INGREDIENTS = ("sensing", *rb.BODY_INGREDIENTS)
-# The default model: the default body (mjx_legs.robots.DEFAULT_BODY) with the lab's sensing.
+# The default model: the default body (mjx_legs.core.robots.DEFAULT_BODY) with the lab's sensing.
 DEFAULT_MODEL = rb.DEFAULT_BODY
 
 
@@ -189,7 +189,7 @@ def default_params(robot: Robot | RobotSet, **overrides) -> TrialParams:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ServoParams:
-    """One body variant's servo numbers (see :class:`mjx_legs.robots.Body`), float32.
+    """One body variant's servo numbers (see :class:`mjx_legs.core.robots.Body`), float32.
 
     velocity: 1 for the lab's velocity servo, 0 for a MuJoCo position servo.
     max_vel [rad/s], power [N m], vel_gain [N m s/rad]: (); damp: (3,) per joint TC, CTr, FTi.
@@ -289,8 +289,8 @@ class Record:
     up_z: (T,) z component of the root segment's up axis (1 upright, < 0 upside down).
     o: (T, L, 2) CPG outputs.
     alpha: (T, L) feedback strength in effect during the tick.
-    feedback: (T, L) F as fed to the CPG (mjx_legs.sensing).
-    load: (T, L) F as fed to the forward model's error (mjx_legs.sensing).
+    feedback: (T, L) F as fed to the CPG (mjx_legs.core.sensing).
+    load: (T, L) F as fed to the forward model's error (mjx_legs.core.sensing).
     f_pred: (T, L) F', forward-model prediction (for the next tick).
     error: (T, L) e.
     expected: (T, L) G, 1 when the CTr command holds or lowers the leg.

@@ -38,7 +38,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from mjx_legs import claims, metrics, plots, store, summary
+from mjx_legs.analysis import claims, summary
+from mjx_legs.core import metrics
+from mjx_legs.presentation import plots
+from mjx_legs.study import store
 
 KINDS = ("intact", "amputation", "baselines", "sensitivity")
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")

@@ -36,11 +36,14 @@ import sys
 import time
 import warnings
 
+import jax
 import mujoco
 import numpy as np
 
-from mjx_legs import controller as ctl
-from mjx_legs.robots import Robot
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import rollout as ro
+from mjx_legs.core.robots import Robot
+from mjx_legs.study import options, provenance
 
 # --- Markings [rgba] ----------------------------------------------------------------------
 STANCE_RGBA = (0.15, 0.8, 0.2, 1.0)  # foot on the ground (Record.contact)
@@ -468,33 +471,30 @@ def write_video(frames, path: str | pathlib.Path, fps: float) -> pathlib.Path:
 
 
 def add_cli(sub) -> None:
-    from mjx_legs import cli
-
+    """``mjx-legs video``: the trial options of ``mjx-legs walk`` (mjx_legs.study.options)."""
     p = sub.add_parser(
         "video",
         help="run one trial and render it offscreen to an .mp4 or .gif (tracking camera)",
         description="Tibia and foot are green in stance, orange in swing; disabled legs turn red.",
     )
-    cli.add_trial_arguments(p, seconds=10.0, at=5.0)
+    options.add_trial_arguments(p, seconds=10.0, at=5.0)
     p.add_argument(
         "--out", type=pathlib.Path, default=None, help="default results/video/legs<N>.mp4"
     )
-    p.add_argument("--fps", type=cli._positive_int("--fps"), default=30)
-    p.add_argument("--width", type=cli._positive_int("--width"), default=640, help="[px]")
-    p.add_argument("--height", type=cli._positive_int("--height"), default=480, help="[px]")
-    p.add_argument("--distance", type=cli._nonneg("--distance"), default=None, help="camera [m]")
+    p.add_argument("--fps", type=options.positive_int("--fps"), default=30)
+    p.add_argument("--width", type=options.positive_int("--width"), default=640, help="[px]")
+    p.add_argument("--height", type=options.positive_int("--height"), default=480, help="[px]")
+    p.add_argument("--distance", type=options.nonneg("--distance"), default=None, help="camera [m]")
     p.add_argument("--azimuth", type=float, default=225.0, help="camera [deg]")
     p.add_argument("--elevation", type=float, default=-30.0, help="camera [deg]")
     p.set_defaults(func=video)
 
 
 def video(args) -> int:
-    from mjx_legs import cli
-
-    robot = cli.trial_robot(args)
+    robot = options.trial_robot(args)
     out = args.out or pathlib.Path("results/video") / f"legs{robot.n_legs}.mp4"
     # Every check before jax compiles anything: parameters, format and writer, GL backend.
-    params = cli.trial_params(args, robot)
+    params = options.trial_params(args, robot)
     if args.distance is not None and args.distance <= 0:
         raise ValueError(f"--distance must be > 0, got {args.distance}")
     try:
@@ -504,13 +504,9 @@ def video(args) -> int:
         print(f"mjx-legs video: error: {e}", file=sys.stderr)
         return 1
 
-    import jax
-
-    from mjx_legs import rollout as ro
-
     settings = ro.Settings(seconds=args.seconds, record_qpos=True)
     rollout = jax.jit(ro.make_rollout(robot, settings))
-    key = jax.random.split(jax.random.key(args.seed), 1)[0]  # = walk's trial 0 of this seed
+    key = provenance.trial_keys(args.seed, [0])[0]  # = walk's trial 0 of this seed
     t0 = time.perf_counter()
     rec = jax.tree.map(np.asarray, jax.block_until_ready(rollout(params, key)))
     t_sim = time.perf_counter() - t0

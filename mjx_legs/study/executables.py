@@ -17,9 +17,9 @@ and recompiled over, never trusted.
 The key (:func:`key`) hashes the caller's description of the program (for a study: the model,
 the settings, the tile, the placement and the devices) with everything else that can change the
 compiled code or its results: the source of the package's result-producing modules and of the
-engine, the jax / jaxlib / mujoco / mujoco-mjx versions, the platform and device kind,
-``XLA_FLAGS``, and the JAX options that change what a program computes (below). Deleting the
-directory is always safe.
+module that builds the program (:data:`mjx_legs.study.provenance.PROGRAM_MODULES`), the jax /
+jaxlib / mujoco / mujoco-mjx versions, the platform and device kind, ``XLA_FLAGS``, and the JAX
+options that change what a program computes (below). Deleting the directory is always safe.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import warnings
 import jax
 import numpy as np
 
-from mjx_legs import store
+from mjx_legs.study import provenance, store
 
 ENV = "MJX_LEGS_EXECUTABLES"
 SUBDIR = "mjx_legs-executables"
@@ -48,8 +48,8 @@ JAX_OPTIONS = (
     "jax_threefry_partitionable",
 )
 # Modules of mjx_legs whose source is part of the key: the ones that produce results (they
-# build the program) and the engine (it defines the program's inputs and outputs).
-SOURCE_MODULES = ("robots", "controller", "rollout", "metrics", "study", "engine")
+# build the program) and study.compile (it defines the program's inputs and outputs).
+SOURCE_MODULES = provenance.PROGRAM_MODULES
 
 
 def directory() -> pathlib.Path | None:
@@ -63,15 +63,6 @@ def directory() -> pathlib.Path | None:
     return pathlib.Path(cache) / SUBDIR if cache else None
 
 
-def source_hash(modules: tuple[str, ...] = SOURCE_MODULES) -> str:
-    """16 hex digits hashing the source of the mjx_legs ``modules`` (by name)."""
-    pkg = pathlib.Path(__file__).parent
-    h = hashlib.sha256()
-    for name in modules:
-        h.update((pkg / f"{name}.py").read_bytes())
-    return h.hexdigest()[:16]
-
-
 def key(program: dict, device) -> str:
     """32 hex digits naming one executable: ``program`` (JSON-able fields that describe it,
     e.g. model hash, settings, input shapes) compiled for ``device``, plus the environment."""
@@ -82,7 +73,7 @@ def key(program: dict, device) -> str:
 
     fields = dict(
         program=program,
-        source=source_hash(),
+        source=provenance.source_hash(SOURCE_MODULES),
         jax=jax.__version__,
         jaxlib=jaxlib.__version__,
         mujoco=mujoco.__version__,

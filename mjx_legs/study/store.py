@@ -10,11 +10,11 @@ time series loads in milliseconds); and netCDF/HDF5 is a standard format that an
 
 Final file ``<out>/<study>-legs<n>.nc``, dimensions:
   trial (N), leg (L), leg2 (L), series (S <= N), time (T'), xyz (3), neuron (2).
-Coordinates on ``trial``: every trial parameter (see :class:`mjx_legs.study.TrialTable`):
+Coordinates on ``trial``: every trial parameter (see :class:`mjx_legs.study.table.TrialTable`):
   seed, group, mode, a_slow, a_fast, b_slow, b_fast, alpha_fixed, learn, noise_std, friction,
   joint_jitter, yaw_jitter, amputation_time (+inf: none), amputation_mode, n_amputated,
   pattern, and ``disabled`` (trial, leg).
-Data variables: the per-trial metrics of :func:`mjx_legs.metrics.trial_metrics` on (trial,),
+Data variables: the per-trial metrics of :func:`mjx_legs.core.metrics.trial_metrics` on (trial,),
   (trial, leg) or (trial, leg, leg2); time series of the saved trials on (series, time, ...):
   pos (xyz), yaw, up_z, o (leg, neuron), alpha, load, f_pred, error, expected, contact, active.
   ``series`` holds the global trial index of each saved trial (``ds.alpha.sel(series=12)``);
@@ -39,7 +39,7 @@ import tempfile
 import numpy as np
 import xarray as xr
 
-from mjx_legs.metrics import GAIT_CLASSES
+from mjx_legs.core.metrics import GAIT_CLASSES
 
 CHUNK_DIGITS = 5  # chunk-00012: up to 100 000 chunks per study and robot
 # Compression of every variable in the final file (zlib level 4: most of the gain of level 9
@@ -143,7 +143,7 @@ def build_dataset(
 ) -> xr.Dataset:
     """The results of one study on one robot as a Dataset.
 
-    table: :class:`mjx_legs.study.TrialTable` (N trials); results: concatenated chunks (rows
+    table: :class:`mjx_legs.study.table.TrialTable` (N trials); results: concatenated chunks (rows
     in trial order); leg_names: (L,); times: (T',) [s] of the saved series; attrs: metadata.
     """
     if not np.array_equal(results["trial"], table.trial):
@@ -201,7 +201,7 @@ def write_dataset(ds: xr.Dataset, path: pathlib.Path) -> pathlib.Path:
 
 
 def load(path: str | os.PathLike, lazy: bool = True) -> xr.Dataset:
-    """Open a results file: ``ds = mjx_legs.store.load("results/intact-legs6.nc")``.
+    """Open a results file: ``ds = mjx_legs.study.store.load("results/intact-legs6.nc")``.
 
     Lazy by default (variables are read when used); ``lazy=False`` reads everything and closes
     the file.
