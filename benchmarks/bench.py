@@ -5,7 +5,7 @@ One command (see BENCHMARKS.md for the CPU and GPU runs)::
     python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --peer --out b.json
 
 For each robot and batch size it compiles ``jax.jit(jax.vmap(make_rollout(robot, settings)))``
-with default :class:`mjx_legs.rollout.Settings` (controller + learning + sensing + physics
+with default :class:`mjx_legs.core.rollout.Settings` (controller + learning + sensing + physics
 substeps + recording; flags override the knobs), a flat batch of (params, key) as sweeps run it,
 and reports:
 
@@ -62,9 +62,10 @@ import numpy as np
 from mujoco import mjx
 
 from benchmarks import cpu_peer
-from mjx_legs import controller as ctl
-from mjx_legs import engine
-from mjx_legs import rollout as rl
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import rollout as rl
+from mjx_legs.study import compile as study_compile
+from mjx_legs.study import provenance
 
 # --- Constants ------------------------------------------------------------------------------
 # Default horizon of a trial [s]: throughput is steady state, so the horizon only has to make
@@ -186,8 +187,8 @@ def batched(tree, batch: int):
 
 
 def trial_keys(batch: int, seed: int = 0) -> jax.Array:
-    """(batch,) one PRNG key per trial."""
-    return jax.random.split(jax.random.PRNGKey(seed), batch)
+    """(batch,) one PRNG key per trial: those of trials 0..batch-1 of a study with ``seed``."""
+    return provenance.trial_keys(seed, np.arange(batch))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,12 +207,12 @@ class Compiled:
 class Variant:
     """A named change of the benchmarked program, for the optimization study (``--variant``).
 
-    settings: (field, value) overrides of :class:`mjx_legs.rollout.Settings`;
+    settings: (field, value) overrides of :class:`mjx_legs.core.rollout.Settings`;
     precision: ``jax.default_matmul_precision`` while tracing (None: JAX's default);
     options: (name, value) XLA compile options over the run's base options (``base_options``);
     stage: "closed-loop" (the full trial), "physics" (``physics_rollout``: the same MJX steps
     under an open-loop command, no sensing, controller or record) or "study" (the program
-    studies compile, :func:`mjx_legs.engine.program`: the closed loop plus every metric), for
+    studies compile, :func:`mjx_legs.study.compile.program`: the closed loop plus every metric), for
     the profile by stage.
     """
 
@@ -292,7 +293,7 @@ def parse_variant(text: str) -> Variant:
 
 def base_options(platform: str, deterministic: bool = True) -> tuple[tuple[str, object], ...]:
     """XLA compile options of every row: on GPU, deterministic kernels, as studies run
-    (mjx_legs.engine sets the same flag through XLA_FLAGS); none on CPU."""
+    (mjx_legs.study.compile sets the same flag through XLA_FLAGS); none on CPU."""
     return (("xla_gpu_deterministic_ops", True),) if platform == "gpu" and deterministic else ()
 
 
@@ -313,7 +314,7 @@ def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True
 def physics_rollout(robot, settings: rl.Settings):
     """``run(params, key) -> root positions (n_ticks, 3)``: MJX physics alone, for profiling.
 
-    The same model, substeps and tick loop as :func:`mjx_legs.rollout.make_rollout`, driven by
+    The same model, substeps and tick loop as :func:`mjx_legs.core.rollout.make_rollout`, driven by
     an open-loop command (OPEN_LOOP_AMPLITUDE at OPEN_LOOP_HZ) instead of the controllers;
     ``key`` draws the initial joint offsets (OPEN_LOOP_JITTER); ``params`` is not read.
     """
@@ -364,7 +365,7 @@ def compile_rollout(
     """
     robot = cpu_peer.load_robot(n_legs)
     if stage == "study":
-        fn = engine.program(robot, settings)
+        fn = study_compile.program(robot, settings)
     else:
         make = rl.make_rollout if stage == "closed-loop" else physics_rollout
         fn = jax.jit(jax.vmap(make(robot, settings)))
@@ -389,7 +390,7 @@ def compile_rollout(
 
 def fit_row(n_legs: int, batch: int, settings: rl.Settings, options=()) -> dict:
     """Compile (do not run) ``batch`` trials of the study program (closed loop + metrics,
-    :func:`mjx_legs.engine.program`) under ``settings``; XLA's peak memory estimate of the
+    :func:`mjx_legs.study.compile.program`) under ``settings``; XLA's peak memory estimate of the
     program against the device's memory limit (``bytes_limit``; None on CPU)."""
     c = compile_rollout(n_legs, settings, batch, None, options, "study")
     limit = (jax.devices()[0].memory_stats() or {}).get("bytes_limit")

@@ -1,16 +1,17 @@
 """The CPU peer to beat: the same closed loop on the MuJoCo C engine, all host cores.
 
-The same MJCF (``mjx_legs.rollout.physics_model``: same timestep, solver and iterations) is
+The same MJCF (``mjx_legs.core.rollout.physics_model``: same timestep, solver and iterations) is
 stepped by ``mujoco.mj_step`` in float64, one ``MjData`` per trial, spread over a
 ``ThreadPoolExecutor`` (``mj_step`` releases the GIL, so the threads run the physics in
 parallel), or over processes (:func:`run_peer_processes`, for hosts with many cores, where the
 threads' per-tick Python work queues for the GIL). The per-leg controller of
-:mod:`mjx_legs.controller` is re-implemented here in plain numpy, vectorized over trials x legs.
+:mod:`mjx_legs.core.controller` is re-implemented here in plain numpy, vectorized over trials x
+legs.
 Each thread owns a contiguous chunk of trials and runs it through the whole horizon (physics of
 each trial, then one numpy controller call for the chunk), so threads never wait for each other
 at a tick and one thread's numpy work overlaps the others' physics.
 
-One controller tick mirrors ``mjx_legs.rollout`` step by step:
+One controller tick mirrors ``mjx_legs.core.rollout`` step by step:
 
 1. physics: ``substeps`` C-engine steps per trial (``mj_step(m, d, nstep=substeps)``) with the
    joint targets of the previous tick held;
@@ -43,11 +44,11 @@ import jax
 import mujoco
 import numpy as np
 
-from mjx_legs import controller as ctl
-from mjx_legs import rollout as rl
-from mjx_legs import sensing as sn
-from mjx_legs.robots import Robot
-from mjx_legs.robots import load_robot as _load_robot
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import rollout as rl
+from mjx_legs.core import sensing as sn
+from mjx_legs.core.robots import Robot
+from mjx_legs.core.robots import load_robot as _load_robot
 
 # The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), its
 # fastest, whatever the MJX settings say: on the 2-core CPU the 20-legged model stepped at
@@ -86,7 +87,7 @@ def host_cores() -> int:
 
 @dataclasses.dataclass(frozen=True)
 class NpControllerParams:
-    """:class:`mjx_legs.controller.ControllerParams` as Python floats (shared by all trials)."""
+    """:class:`mjx_legs.core.controller.ControllerParams` as Python floats (shared by trials)."""
 
     a_slow: float
     a_fast: float
@@ -238,7 +239,7 @@ def run_peer(
     independent: the records do not depend on ``n_threads``.
 
     Args:
-      robot, settings: as for ``mjx_legs.rollout.make_rollout``.
+      robot, settings: as for ``mjx_legs.core.rollout.make_rollout``.
       params: one trial's parameters, shared by every trial (``disabled`` (L,), scalars else).
       seeds: (N,) one integer per trial: its noise and jitter stream.
       n_threads: worker threads; 1 runs everything on the calling thread.

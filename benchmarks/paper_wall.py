@@ -10,7 +10,7 @@ This script runs that command twice, each time as a fresh process (interpreter s
 device start-up and writing the results files all count):
 
 1. **cold**: an empty JAX persistent compilation cache (``<out>/jax_cache``, deleted first),
-   and an empty executables store (``mjx_legs.executables``) inside it (``--no-store``: none,
+   and an empty executables store (``mjx_legs.study.executables``) inside it (``--no-store``: none,
    so that the warm run traces every program again and JAX's cache alone saves the rest);
 2. **warm**: the same cache and store, now filled by the cold run, and a new output
    directory (so no finished chunk is reused: every trial runs again, only the compilation
@@ -33,7 +33,7 @@ import subprocess
 import sys
 import time
 
-from mjx_legs import executables
+from mjx_legs.study import executables
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CORE_KINDS = "intact,amputation"
@@ -63,7 +63,7 @@ def identical_results(a: pathlib.Path, b: pathlib.Path) -> dict[str, bool]:
     """{file name: every data variable bit-identical} for the .nc files of run ``a`` in ``b``."""
     import numpy as np
 
-    from mjx_legs import store
+    from mjx_legs.study import store
 
     out = {}
     for path in sorted(a.glob("*.nc")):
@@ -120,8 +120,8 @@ def main(argv=None) -> dict:
         cells = ", ".join(f"{k} {kinds[k]['wall_s']:.1f}" for k in kinds)
         print(f"{name:9s}  {r['wall_s']:14.1f}  {r['timing']['total_s']:12.1f}  {cells}")
     print("\nper robot: waited for its program / ran its chunks [s], and where the program came "
-          "from (store: mjx_legs.executables; compiled: traced here, XLA's part possibly from "
-          "JAX's cache)")  # fmt: skip
+          "from (store: mjx_legs.study.executables; compiled: traced here, XLA's part possibly "
+          "from JAX's cache)")  # fmt: skip
     for name in ("cold", "warm"):
         for kind, k in result[name]["timing"]["kinds"].items():
             cells = [

@@ -43,7 +43,8 @@ from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smoot
 
 from benchmarks import cpu_peer
 from benchmarks.bench import _ints, environment, time_calls
-from mjx_legs import rollout as rl
+from mjx_legs.core import rollout as rl
+from mjx_legs.study import provenance
 
 # Physics steps (dt 4.63 ms each: 0.46 s) from the jittered stand pose before timing: long
 # enough for the body to settle onto its feet, so the contacts and solver state are a
@@ -123,7 +124,7 @@ def settled_batch(robot, mx, batch: int, seed: int = 0):
         d = mjx.make_data(mx).replace(qpos=qpos)
         return d.replace(ctrl=d.ctrl.at[act].set(stand[qadr]))
 
-    keys = jax.random.split(jax.random.key(seed), batch)
+    keys = provenance.trial_keys(seed, np.arange(batch))  # trials 0..batch-1 of a study
     data = jax.jit(jax.vmap(init))(keys)
     step = jax.jit(jax.vmap(lambda d: mjx.step(mx, d)))
     for _ in range(SETTLE_STEPS):

@@ -15,11 +15,11 @@
 # # mjx_legs: analysis of stored study results
 #
 # This notebook reads the results files of the intact, amputation, baselines and sensitivity
-# studies (`<study>-legs<n>.nc`, see `mjx_legs/store.py`) from the directory in the
+# studies (`<study>-legs<n>.nc`, see `mjx_legs/study/store.py`) from the directory in the
 # environment variable `MJX_LEGS_RESULTS` (default `results/quick`, what `bash run.sh`
 # writes), draws the figures of the reproduction report and computes the claims table of
-# the study's claims. Every figure and number comes from `mjx_legs.report` and
-# `mjx_legs.claims`, the
+# the study's claims. Every figure and number comes from `mjx_legs.presentation.report` and
+# `mjx_legs.analysis.claims`, the
 # same code as `mjx-legs report RESULTS_DIR`; a figure whose study is missing is skipped with
 # the reason.
 #
@@ -33,7 +33,8 @@ import pathlib
 
 from IPython.display import Markdown, display
 
-from mjx_legs import claims, report
+from mjx_legs.analysis import claims
+from mjx_legs.presentation import report
 
 # %matplotlib inline
 
@@ -138,7 +139,8 @@ except report.Skip as e:
 # ## The study's claims
 #
 # Each claim is split into measurable parts; each part has a threshold, a 95 % confidence
-# interval and a verdict computed by the rules printed under the table (`mjx_legs/claims.py`).
+# interval and a verdict computed by the rules printed under the table
+# (`mjx_legs/analysis/claims.py`).
 
 # %%
 rows = claims.evaluate(results)

@@ -1,16 +1,20 @@
-"""The amputation study of docs/model.md §5 (see mjx_legs/study.py for the study format).
+"""The amputation study of docs/model.md §5 (see mjx_legs/study/spec.py for the study format).
 
     python sweeps/amputation.py --preset quick --out results/quick        # CPU, a few minutes
     python sweeps/amputation.py --preset paper --out results/paper        # model.md §5 sizes (GPU)
     python sweeps/amputation.py --spec sweeps/amputation.toml --robots 6 --trials 64
 
-Prints a per-robot, per-group summary table at the end (mjx_legs/summary.py). Rerunning the
-same command resumes: finished chunks are skipped.
+Prints a per-robot, per-group summary table at the end (mjx_legs/analysis/summary.py).
+Rerunning the same command resumes: finished chunks are skipped.
 """
 
+import pathlib
 import sys
 
-from mjx_legs.engine import sweep_main
+if __package__ in (None, ""):  # run as a script: python sweeps/amputation.py
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from mjx_legs.cli import sweep_main
 
 if __name__ == "__main__":
     sys.exit(sweep_main("amputation"))

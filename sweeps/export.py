@@ -4,7 +4,7 @@
 
 Writes ``<out>/<study>-trials.csv`` for every study in the results directory: one row per
 trial and robot, with the trial's coordinates (group, model, pattern, ...), every scalar
-metric and the leg means of per-leg metrics (mjx_legs.store.trials_csv).
+metric and the leg means of per-leg metrics (mjx_legs.study.store.trials_csv).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import sys
 if __package__ in (None, ""):  # run as a script: python sweeps/export.py
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
-from mjx_legs import store
+from mjx_legs.study import store
 
 RESULT = re.compile(r"^(?P<study>.+)-legs(?P<n>\d+)\.nc$")
 

@@ -1,4 +1,4 @@
-"""The fidelity ablation (mjx_legs.fidelity): as_written + one lab ingredient at a time, and
+"""The fidelity ablation (mjx_legs.study.fidelity): as_written + one lab ingredient at a time, and
 lab - one ingredient at a time, and the default model, intact adaptive trials on every robot.
 
     python sweeps/fidelity.py --preset quick --out results/fidelity      # CPU: 4 legs, minutes
@@ -22,8 +22,12 @@ import time
 if __package__ in (None, ""):  # run as a script: python sweeps/fidelity.py
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
-from mjx_legs import engine, fidelity, store
-from mjx_legs import study as st
+from mjx_legs.analysis import fidelity as table
+from mjx_legs.presentation import fidelity as figures
+from mjx_legs.study import compile as cp
+from mjx_legs.study import fidelity, options, store
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -43,14 +47,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def build(args: argparse.Namespace) -> list[st.Study]:
     """The validated studies of ``args`` (errors before anything compiles)."""
-    legs = None
-    if args.robots:
-        try:
-            legs = tuple(int(x) for x in args.robots.split(",") if x.strip())
-        except ValueError:
-            raise st.StudyError(
-                f"--robots = {args.robots!r}: comma-separated leg counts, e.g. 4,6,8,20"
-            ) from None
+    legs = options.parse_robots(args.robots) if args.robots else None
     if args.trials is not None and args.trials < 1:
         raise st.StudyError(f"--trials = {args.trials}: a whole number >= 1")
     return fidelity.studies(args.preset, robots=legs, trials=args.trials, seconds=args.seconds)
@@ -76,22 +73,22 @@ def main(argv=None) -> int:
             return 2
     else:
         if not args.no_deterministic:
-            engine.request_deterministic_gpu()
+            cp.request_deterministic_gpu()
         for study in plan:
-            files = engine.run_study(study, args.out, progress=not args.no_progress,
+            files = runner.run_study(study, args.out, progress=not args.no_progress,
                                      deterministic=not args.no_deterministic)  # fmt: skip
             paths += list(files.values())
             print(f"{study.name}: done at {time.perf_counter() - t0:.1f} s", flush=True)
-    rows = fidelity.table(paths)
+    rows = table.table(paths)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "fidelity.md").write_text(fidelity.markdown(rows))
+    (args.out / "fidelity.md").write_text(table.markdown(rows))
     (args.out / "fidelity.json").write_text(json.dumps(rows, indent=1))
-    fidelity.figure(rows, args.out / "fidelity.png")
-    fidelity.diagram_figure(paths, args.out / "fidelity-diagrams.png")
+    figures.figure(rows, args.out / "fidelity.png")
+    figures.diagram_figure(paths, args.out / "fidelity-diagrams.png")
     for n in sorted({r["n_legs"] for r in rows}):
         mine = [p for p in paths if p.name.endswith(f"-legs{n}.nc")]
         store.trials_csv(mine, args.out / f"fidelity-trials-legs{n}.csv")
-    print(fidelity.markdown(rows))
+    print(table.markdown(rows))
     print(f"fidelity ablation: {time.perf_counter() - t0:.1f} s in all; written to {args.out}")
     return 0
 

@@ -4,7 +4,7 @@
     python sweeps/paper.py --kinds intact,amputation --out DIR     # the 4 x 700-trial core
     python sweeps/paper.py --preset quick --out results/quick      # the CPU-sized version
 
-Intact and amputation run together through mjx_legs.engine.run_studies: on each robot their
+Intact and amputation run together through mjx_legs.study.run.run_studies: on each robot their
 trials form one table, so they share tiles and calls (on a GPU a call of 512 trials costs
 about as much as one of 1024: fewer, fuller calls). The baselines run after them, with their
 fixed alpha from the intact results just written. ``--separate`` runs each kind alone, as
@@ -12,7 +12,7 @@ the single-kind sweeps do. One tile per robot serves every call (by default the 
 intact + amputation call), so each robot compiles ONE program. All robots compile at once at
 the start (the engine's compile ahead). With ``JAX_COMPILATION_CACHE_DIR`` set (run.sh sets
 it) a second run of the same robots and settings loads the programs instead of compiling
-them (JAX's cache and mjx_legs.executables).
+them (JAX's cache and mjx_legs.study.executables).
 
 Prints each call's wall time and each kind's summary table, and writes
 ``<out>/paper-timing.json`` (wall time per call and in total, tiles, device). Rerunning
@@ -32,14 +32,22 @@ if __package__ in (None, ""):  # run as a script: python sweeps/paper.py
 
 import jax
 
-from mjx_legs import engine, robots, store, summary
-from mjx_legs import study as st
+from mjx_legs.analysis import summary
+from mjx_legs.core import robots
+from mjx_legs.study import compile as cp
+from mjx_legs.study import options, presets, store
+from mjx_legs.study import plan as pl
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sweeps/paper.py", description=__doc__.split("\n")[0])
-    ap.add_argument("--preset", choices=st.PRESETS, default="paper")
-    ap.add_argument("--kinds", default=",".join(st.KINDS), help="comma-separated, in this order")
+    ap.add_argument("--preset", choices=presets.PRESETS, default="paper")
+    ap.add_argument(
+        "--kinds", default=",".join(presets.KINDS), help="comma-separated, in this order"
+    )
     ap.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
     ap.add_argument("--seconds", type=float, help="simulated time per trial [s] (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
@@ -60,25 +68,27 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
     """The validated studies of ``args``, in run order (errors before anything compiles)."""
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     for k in kinds:
-        if k not in st.KINDS:
-            raise st.StudyError(f"--kinds: {k!r} is not a study kind; one of {', '.join(st.KINDS)}")
+        if k not in presets.KINDS:
+            raise st.StudyError(
+                f"--kinds: {k!r} is not a study kind; one of {', '.join(presets.KINDS)}"
+            )
     if "baselines" in kinds and "intact" not in kinds:
         raise st.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
     if "baselines" in kinds and kinds.index("baselines") < kinds.index("intact"):
         raise st.StudyError("--kinds: intact must run before baselines")
     if args.tile is not None and args.tile < 1:
         raise st.StudyError(f"--tile = {args.tile}: a whole number >= 1")
-    # Each kind as its own sweep script would build it from these options (st.from_args).
+    # Each kind as its own sweep script would build it from these options (options.from_args).
     sweep_args = argparse.Namespace(
         spec=None, preset=args.preset, robots=args.robots, trials=None, seconds=args.seconds,
         seed=None, name=None, save_series=args.save_series, amputation=None, max_legs=None,
         amputation_time=None, amputation_mode=None,
     )  # fmt: skip
-    return [st.from_args(k, sweep_args) for k in kinds]
+    return [options.from_args(k, sweep_args) for k in kinds]
 
 
 def steps(plan: list[st.Study], separate: bool = False) -> list[list[st.Study]]:
-    """The studies in run order, grouped into the calls of engine.run_studies: intact and
+    """The studies in run order, grouped into the calls of runner.run_studies: intact and
     amputation together (one table per robot: fewer, fuller calls), then the baselines, which
     need the intact results first. ``separate``: every study alone."""
     if separate:
@@ -96,14 +106,13 @@ def shared_tiles(groups: list[list[st.Study]], tile: int | None) -> dict[int, in
         if group[0].name == "baselines" and len(groups) > 1:
             continue
         for n in group[0].robots:
-            sizes[n] = max(sizes.get(n, 0), sum(len(st.expand(s, n)) for s in group))
+            sizes[n] = max(sizes.get(n, 0), sum(len(tb.expand(s, n)) for s in group))
     if tile:
         return {n: tile for n in sizes}
     device = jax.local_devices()[0]
     settings = groups[0][0].settings()
     return {
-        n: engine.choose_tile(robots.load_robot(n), settings, size, device)
-        for n, size in sizes.items()
+        n: pl.choose_tile(robots.load_robot(n), settings, size, device) for n, size in sizes.items()
     }
 
 
@@ -126,7 +135,7 @@ def main(argv=None) -> int:
         print(f"sweeps/paper.py: error: {e}", file=sys.stderr)
         return 2
     if not args.no_deterministic:
-        engine.request_deterministic_gpu()  # before the first device is touched (choose_tile)
+        cp.request_deterministic_gpu()  # before the first device is touched (choose_tile)
     groups = steps(plan, args.separate)
     tiles = shared_tiles(groups, args.tile)
     print("tiles: " + ", ".join(f"{n} legs {t}" for n, t in tiles.items()), flush=True)
@@ -136,18 +145,19 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         if group[0].name == "baselines":
             s = group[0]
-            group = [st.with_fixed_alpha(s, engine.fixed_alpha_reference(s, args.out, args.out))]
+            alpha = runner.fixed_alpha_reference(s, args.out, args.out)
+            group = [presets.with_fixed_alpha(s, alpha)]
         name = "+".join(s.name for s in group)
 
         def chunk_done(n_legs, chunk, name=name):  # a timeline that survives a killed run
             at = time.perf_counter() - t_start
             print(f"  {name} {n_legs} legs: chunk {chunk} written at {at:.1f} s", flush=True)
 
-        paths = engine.run_studies(group, args.out, tile=tiles, progress=not args.no_progress,
+        paths = runner.run_studies(group, args.out, tile=tiles, progress=not args.no_progress,
                                    on_chunk=chunk_done,
                                    deterministic=not args.no_deterministic)  # fmt: skip
         wall = time.perf_counter() - t0
-        trials = {n: sum(len(st.expand(s, n)) for s in group) for n in group[0].robots}
+        trials = {n: sum(len(tb.expand(s, n)) for s in group) for n in group[0].robots}
         first = paths[group[0].name]  # studies run together share their timing attributes
         timing["kinds"][name] = dict(wall_s=wall, trials=trials, robots=robot_timing(first))
         timing["total_s"] = time.perf_counter() - t_start

@@ -7,7 +7,7 @@
 
 One study, ``sensitivity``, with one group per grid point and condition: every point of a
 robot runs in ONE compiled program (rates, retention factors, noise, alpha and amputation
-patterns are traced trial parameters; see mjx_legs/study.py). The grid (PRESETS):
+patterns are traced trial parameters; see mjx_legs/study/spec.py). The grid (PRESETS):
 
 - plane "slow": As x Bs (the slow integrator's retention and rate), Af, Bf at the study's values;
 - plane "fast": Af x Bf, As, Bs at the study's values;
@@ -20,12 +20,13 @@ random 1 .. n/2 legs lifted, model.md §5), ``trials`` seeds per point and condi
 are ``<plane>-<condition>-<field><value>...``: ``mjx-legs report`` reads the plane from the
 prefix and the axes from the trial coordinates that vary within it, and draws heatmaps of the
 outputs per point (fraction forming a gait, gait-formed time, speed, converged alpha,
-fraction re-forming a gait and re-adaptation time, each with its spread; mjx_legs/report.py).
+fraction re-forming a gait and re-adaptation time, each with its spread;
+mjx_legs/presentation/report.py).
 
-Options are the other sweeps' (mjx_legs.study.add_arguments); ``--trials`` sets the seeds per
-point, ``--seconds`` the horizon (the amputation stays at half of it). The study is written as
-a JSON study file and run through the engine's sweep path (engine.run_sweep), so resuming,
-chunking and the summary table work as for the other sweeps.
+Options are the other sweeps' (mjx_legs.study.options.add_arguments); ``--trials`` sets the
+seeds per point, ``--seconds`` the horizon (the amputation stays at half of it). The study is
+written as a JSON study file and run through the sweeps' path (mjx_legs.cli.run_sweep), so
+resuming, chunking and the summary table work as for the other sweeps.
 """
 
 from __future__ import annotations
@@ -38,9 +39,14 @@ import tempfile
 
 import numpy as np
 
-from mjx_legs import controller as ctl
-from mjx_legs import engine, robots
-from mjx_legs import study as st
+if __package__ in (None, ""):  # run as a script: python sweeps/sensitivity.py
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from mjx_legs import cli
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import robots
+from mjx_legs.study import options
+from mjx_legs.study import spec as st
 
 NAME = "sensitivity"
 # Study values of the learner (docs/model.md §1); every plane passes through them.
@@ -152,15 +158,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="sweeps/sensitivity.py", description=__doc__.split("\n\n")[0]
     )
-    st.add_arguments(parser, NAME)
+    options.add_arguments(parser, NAME)
     parser.add_argument(
         "--write-spec", type=pathlib.Path, help="write the preset's study (JSON) here and exit"
     )
     args = parser.parse_args(argv)
     if args.spec is not None:
-        return engine.run_sweep(NAME, args, parser)
+        return cli.run_sweep(NAME, args, parser)
     # A preset: built here (with the horizon, so the amputation stays at half of it), then run
-    # as a study file through the engine's sweep path, which applies the other options.
+    # as a study file through the sweeps' path (cli.run_sweep), which applies the other options.
     try:
         study = sensitivity_study(args.preset, seconds=args.seconds)
     except st.StudyError as e:
@@ -177,7 +183,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         args.spec = pathlib.Path(tmp) / f"{NAME}-{args.preset}.json"
         args.spec.write_text(st.to_json(study))
-        return engine.run_sweep(NAME, args, parser)
+        return cli.run_sweep(NAME, args, parser)
 
 
 if __name__ == "__main__":

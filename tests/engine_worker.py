@@ -29,9 +29,9 @@ def main() -> int:
         jax.distributed.initialize(
             f"127.0.0.1:{args.port}", num_processes=args.processes, process_id=args.process
         )
-    from mjx_legs import engine
+    from mjx_legs.study import run as runner
 
-    paths = engine.run_study(
+    paths = runner.run_study(
         args.spec,
         args.out,
         chunk_size=args.chunk_size,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from benchmarks import bench, cpu_peer, physics_profile
-from mjx_legs import controller as ctl
-from mjx_legs import rollout as rl
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import rollout as rl
 
 LEGS = 4
 # 10 ticks: round(0.37 s x 27 Hz) = 10 = bench.CHECK_TICKS, so the smoke run's batch-1

@@ -3,7 +3,7 @@
 import pytest
 
 from mjx_legs import cli
-from mjx_legs import rollout as ro
+from mjx_legs.core import rollout as ro
 
 
 @pytest.fixture(autouse=True)

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import controller as ctl
+from mjx_legs.core import controller as ctl
 
 RNG = np.random.default_rng(0)
 TOL = dict(rtol=1e-5, atol=1e-6)

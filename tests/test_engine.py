@@ -19,8 +19,14 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_legs import engine, executables, robots, store, summary
-from mjx_legs import study as st
+from mjx_legs.analysis import summary
+from mjx_legs.core import robots
+from mjx_legs.study import compile as cp
+from mjx_legs.study import executables, presets, store
+from mjx_legs.study import plan as pl
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 TILE = 2
 WORKER = pathlib.Path(__file__).resolve().parent / "engine_worker.py"
@@ -49,7 +55,7 @@ N = 6
 
 def run(out, study=STUDY, **kw) -> pathlib.Path:
     kw.setdefault("tile", TILE)
-    return engine.run_study(study, out, progress=False, **kw)[4]
+    return runner.run_study(study, out, progress=False, **kw)[4]
 
 
 def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
@@ -169,7 +175,7 @@ def test_no_series_saved(reference, tmp_path):
 def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, monkeypatch):
     path = run(tmp_path, keep_chunks=True)
     with monkeypatch.context() as m:
-        m.setattr(engine, "compile_program", lambda *a: pytest.fail("recompiled a finished study"))
+        m.setattr(cp, "compile_program", lambda *a: pytest.fail("recompiled a finished study"))
         assert run(tmp_path) == path
     groups = (st.Group(name="intact", trials=3, noise=0.2),) + STUDY.groups[1:]
     changed = dataclasses.replace(STUDY, groups=groups)
@@ -185,16 +191,16 @@ def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, 
 
 def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
     robot, settings = robots.load_robot(4), STUDY.settings()
-    table = st.expand(STUDY, 4)
+    table = tb.expand(STUDY, 4)
     friction, noise = table.friction.copy(), table.noise_std.copy()
     friction[1], noise[2] = np.nan, np.nan  # trial 1 shares a tile with 0, trial 2 with 3
     bad = table.replace(friction=friction, noise_std=noise)
     devices = jax.local_devices()[:1]
-    exe = engine.compile_program(robot, settings, table, TILE, devices, "device")
-    plan = engine.Plan(N, TILE, 1, N)
+    exe = cp.compile_program(robot, settings, table, TILE, devices, "device")
+    plan = pl.Plan(N, TILE, 1, N)
     index = np.arange(4)
-    clean = engine.run_trials(exe, table, index, plan, devices, series=index)
-    poisoned = engine.run_trials(exe, bad, index, plan, devices, series=index)
+    clean = cp.run_trials(exe, table, index, plan, devices, series=index)
+    poisoned = cp.run_trials(exe, bad, index, plan, devices, series=index)
     assert poisoned["m.diverged"].tolist() == [False, True, True, False]
     assert not clean["m.diverged"].any()
     assert np.isnan(poisoned["s.pos"][1]).any() and np.isnan(poisoned["s.o"][2]).any()
@@ -207,25 +213,25 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     """mjx_legs.executables: a stored program is loaded instead of traced and compiled, and
     computes the same bits; an unreadable entry is recompiled over, not trusted."""
     monkeypatch.setenv(executables.ENV, str(tmp_path))
-    table = st.expand(STUDY, 4)
+    table = tb.expand(STUDY, 4)
     # The engine's own key for this robot (a RobotSet of the table's bodies), so a program an
     # earlier test compiled in this process is reused. A CPU executable that JAX's persistent
     # compilation cache served instead serializes without all of its code ("Function ... not
     # found" when the stored copy runs): an open problem of the store.
     robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     devices = jax.local_devices()[:1]
-    (exe,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
-    args = engine._args(table, np.arange(TILE))
-    name = engine._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
+    (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
+    args = cp._args(table, np.arange(TILE))
+    name = cp._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
     assert executables.save(name, exe) == tmp_path / f"{name}.exe"
     assert [p.name for p in tmp_path.iterdir()] == [f"{name}.exe"]  # no temporary file left
 
     # A fresh process's view: nothing in memory, and tracing forbidden.
-    monkeypatch.setattr(engine, "_COMPILED", {})
-    monkeypatch.setattr(engine, "_SOURCE", {})
-    monkeypatch.setattr(engine, "program", lambda *a: pytest.fail("traced a stored program"))
-    (loaded,) = engine.compile_program(robot, settings, table, TILE, devices, "device")
-    assert engine.program_source(robot, settings, TILE, devices, "device") == "store"
+    monkeypatch.setattr(cp, "_COMPILED", {})
+    monkeypatch.setattr(cp, "_SOURCE", {})
+    monkeypatch.setattr(cp, "program", lambda *a: pytest.fail("traced a stored program"))
+    (loaded,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
+    assert cp.program_source(robot, settings, TILE, devices, "device") == "store"
     a, b = jax.device_get(exe(*args)), jax.device_get(loaded(*args))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
@@ -255,14 +261,14 @@ def test_executable_store_key_names_the_program_and_its_environment(monkeypatch)
 
 def test_record_size_formula_matches_the_record():
     robot, settings = robots.load_robot(4), STUDY.settings()
-    table = st.expand(STUDY, 4)
+    table = tb.expand(STUDY, 4)
     shapes = jax.eval_shape(
-        engine.program(robot, settings),
-        *engine._args(table, np.arange(1)),
+        cp.program(robot, settings),
+        *cp._args(table, np.arange(1)),
     )
     record = shapes[1]
     size = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(record))
-    assert size == engine.record_bytes(4, settings)
+    assert size == pl.record_bytes(4, settings)
 
 
 @pytest.mark.slow
@@ -363,7 +369,7 @@ def test_studies_run_together_give_each_study_its_separate_results(reference, tm
     other = dataclasses.replace(STUDY, name="other", seed=7, save_series=2, groups=STUDY.groups[:2])
     alone = store.load(run(tmp_path / "alone", study=other))
     ran = []
-    paths = engine.run_studies([STUDY, other], tmp_path / "together", tile=TILE,
+    paths = runner.run_studies([STUDY, other], tmp_path / "together", tile=TILE,
                                progress=False, on_chunk=lambda n, c: ran.append(c))  # fmt: skip
     assert ran == list(range(6))  # one table of 6 + 5 trials: 6 tiles of 2, one chunk each
     first, second = store.load(paths["e2e"][4]), store.load(paths["other"][4])
@@ -375,28 +381,28 @@ def test_studies_run_together_give_each_study_its_separate_results(reference, tm
 
 
 def test_studies_run_together_must_share_settings(monkeypatch):
-    monkeypatch.setattr(engine, "compile_program", lambda *a: pytest.fail("compiled"))
+    monkeypatch.setattr(cp, "compile_program", lambda *a: pytest.fail("compiled"))
     longer = dataclasses.replace(STUDY, name="longer", seconds=2.0)
     with pytest.raises(st.StudyError, match="settings"):
-        engine.run_studies([STUDY, longer], "/nonexistent/never-written")
+        runner.run_studies([STUDY, longer], "/nonexistent/never-written")
     with pytest.raises(st.StudyError, match="distinct names"):
-        engine.run_studies([STUDY, STUDY], "/nonexistent/never-written")
+        runner.run_studies([STUDY, STUDY], "/nonexistent/never-written")
 
 
 def test_paper_driver_runs_every_kind_on_one_program(reference, tmp_path):
     """sweeps/paper.py: intact, amputation, baselines in one process, one tile, one program."""
     from sweeps import paper
 
-    before = len(engine._COMPILED)
+    before = len(cp._COMPILED)
     argv = ["--preset", "quick", "--robots", "4", "--seconds", str(STUDY.seconds)]
     argv += ["--tile", str(TILE), "--out", str(tmp_path), "--no-progress"]
     assert paper.main(argv) == 0
     # The shared Settings and tile are the reference study's: nothing new was compiled.
-    assert len(engine._COMPILED) == before
+    assert len(cp._COMPILED) == before
     timing = json.loads((tmp_path / "paper-timing.json").read_text())
     assert list(timing["kinds"]) == ["intact+amputation", "baselines"]
     assert timing["tiles"] == {"4": TILE}
-    both = st.QUICK_TRIALS["intact"] + st.QUICK_TRIALS["amputation"]
+    both = presets.QUICK_TRIALS["intact"] + presets.QUICK_TRIALS["amputation"]
     assert timing["kinds"]["intact+amputation"]["trials"] == {"4": both}
     # (compiled here, or loaded from a store that an earlier test session filled)
     assert timing["kinds"]["baselines"]["robots"]["4"]["program"] in ("compiled", "store")
@@ -422,6 +428,6 @@ def test_paper_driver_runs_every_kind_on_one_program(reference, tmp_path):
 def test_paper_driver_rejects_bad_input_before_compiling(argv, says, monkeypatch, capsys):
     from sweeps import paper
 
-    monkeypatch.setattr(engine, "compile_program", lambda *a: pytest.fail("compiled"))
+    monkeypatch.setattr(cp, "compile_program", lambda *a: pytest.fail("compiled"))
     assert paper.main(argv + ["--out", "/nonexistent/never-written"]) == 2
     assert says in capsys.readouterr().err

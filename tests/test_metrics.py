@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import metrics as M
+from mjx_legs.core import metrics as M
 
 DT = 1.0 / 27.0  # docs/model.md §1 controller / record rate
 OMEGA = 2 * np.pi * 1.4  # docs/model.md §1 walking frequency [rad/s]

@@ -19,8 +19,11 @@ import jupytext
 import nbformat
 import pytest
 
-from mjx_legs import cli, engine, report
-from mjx_legs import study as st
+from mjx_legs import cli
+from mjx_legs.presentation import report
+from mjx_legs.study import presets
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "analysis.ipynb"
@@ -40,16 +43,16 @@ def _sensitivity_sweep():
 
 def small_studies() -> tuple[st.Study, st.Study, st.Study]:
     common = dict(robots=(4,), seconds=SECONDS)
-    intact = st.preset("quick", "intact", **common)
-    amputation = st.preset("quick", "amputation", **common)
-    baselines = st.preset("quick", "baselines", **common)
+    intact = presets.preset("quick", "intact", **common)
+    amputation = presets.preset("quick", "amputation", **common)
+    baselines = presets.preset("quick", "baselines", **common)
     amputation = dataclasses.replace(
         amputation,
         groups=tuple(
             dataclasses.replace(g, trials=4, amputation_time=SECONDS / 2) for g in amputation.groups
         ),
     )
-    return st.with_trials(intact, 3), amputation, st.with_trials(baselines, 2)
+    return presets.with_trials(intact, 3), amputation, presets.with_trials(baselines, 2)
 
 
 @pytest.fixture(scope="module")
@@ -57,10 +60,10 @@ def small_results(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("small-study")
     intact, amputation, baselines = small_studies()
     run = dict(tile=TILE, progress=False)
-    intact_path = engine.run_study(intact, out, **run)[4]
-    engine.run_study(amputation, out, **run)
-    alpha = engine.fixed_alpha_reference(baselines, out, intact=intact_path)
-    engine.run_study(st.with_fixed_alpha(baselines, alpha), out, **run)
+    intact_path = runner.run_study(intact, out, **run)[4]
+    runner.run_study(amputation, out, **run)
+    alpha = runner.fixed_alpha_reference(baselines, out, intact=intact_path)
+    runner.run_study(presets.with_fixed_alpha(baselines, alpha), out, **run)
     argv = ["--preset", "quick", "--robots", "4", "--seconds", str(SECONDS), "--trials", "1"]
     argv += ["--tile", str(TILE), "--out", str(out), "--no-progress"]
     assert _sensitivity_sweep().main(argv) == 0

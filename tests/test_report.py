@@ -14,8 +14,13 @@ import pathlib
 import numpy as np
 import pytest
 
-from mjx_legs import claims, cli, metrics, report, robots, store
-from mjx_legs import study as st
+from mjx_legs import cli
+from mjx_legs.analysis import claims
+from mjx_legs.core import metrics, robots
+from mjx_legs.presentation import report
+from mjx_legs.study import presets, store
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 DT = 1 / 27
 CLASS = {name: i for i, name in enumerate(metrics.GAIT_CLASSES)}
@@ -40,7 +45,7 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
     0.95), alpha 0.03 (+-2 %) on every leg, duty 0.5; amputated trials re-adapt in 1 s. Saved
     series (first ``save_series`` trials per group) hold alpha = 0.03 with a small ripple.
     """
-    table = st.expand(study, n_legs)
+    table = tb.expand(study, n_legs)
     n, L = len(table), n_legs
     rng = np.random.default_rng(1)
     amputated = table.n_amputated > 0
@@ -75,7 +80,7 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
             m[key] = np.full(n, m[key])
     seconds = seconds or study.seconds
     times = (np.arange(round(seconds / DT)) + 1) * DT
-    series = st.series_trials(study, table)
+    series = tb.series_trials(study, table)
     s, T = len(series), len(times)
     res = {"trial": table.trial, "series_trial": series}
     res.update(
@@ -135,7 +140,7 @@ def amputation_study(trials=40, seconds=10.0):
 def baselines_study(trials=60, seconds=10.0):
     groups = tuple(
         st.Group(name=m, mode=m, trials=trials, alpha_fixed=0.03 if m == "fixed" else None)
-        for m in st.BASELINE_MODES
+        for m in presets.BASELINE_MODES
     )
     return st.Study(name="baselines", robots=(4,), seconds=seconds, save_series=8, groups=groups)
 

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_legs import robots
-from mjx_legs.robots import STUDY_ROBOTS
+from mjx_legs.core import robots
+from mjx_legs.core.robots import STUDY_ROBOTS
 
 
 @pytest.mark.parametrize("body", robots.COMMITTED_BODIES)
 @pytest.mark.parametrize("n", STUDY_ROBOTS)
 def test_committed_model_matches_generator(n, body):
     assert robots.model_path(n, body).read_text() == robots.generate_mjcf(n, body), (
-        f"{robots.model_path(n, body)} is stale: run `python -m mjx_legs.robots` to regenerate"
+        f"{robots.model_path(n, body)} is stale: run `python -m mjx_legs.core.robots` to regenerate"
     )
 
 
@@ -59,7 +59,7 @@ def test_soft_contact_calibration():
 def test_servo_command_matches_rollout_servo_torque():
     """The host-side servo law (C engine) is the rollout's, and the velocity servo obeys the
     lab's limits: commanded speed <= maxVel, torque <= power tanh(|e| + damp)."""
-    from mjx_legs import rollout as ro
+    from mjx_legs.core import rollout as ro
 
     body = robots.LAB_BODY
     ranges = robots.load_robot(6, "lab").joint_ranges

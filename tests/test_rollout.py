@@ -11,10 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import controller as ctl
-from mjx_legs import metrics, robots
-from mjx_legs import rollout as ro
-from mjx_legs import sensing as sn
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import metrics, robots
+from mjx_legs.core import rollout as ro
+from mjx_legs.core import sensing as sn
+from mjx_legs.core.trial import make_trial
 
 N_LEGS = 6
 SETTINGS = ro.Settings(seconds=30.0, record_qpos=True)
@@ -45,18 +46,12 @@ def _params(robot):
 
 @pytest.fixture(scope="module")
 def batch(robot):
-    """Five trials through one jit(vmap(rollout)): records and metrics, as numpy."""
+    """Five trials through one jit(vmap(make_trial)): records and metrics, as numpy."""
     rollout = ro.make_rollout(robot, SETTINGS)
-    times = SETTINGS.record_times()
-
-    def trial(p, key):
-        rec = rollout(p, key)
-        return rec, metrics.rollout_metrics(rec, times, p.disabled, p.amputation_time)
-
     named = _params(robot)
     params = jax.tree.map(lambda *x: jnp.stack(x), *named.values())
     keys = jax.random.split(jax.random.key(0), len(named))
-    rec, met = jax.jit(jax.vmap(trial))(params, keys)
+    met, rec = jax.jit(jax.vmap(make_trial(robot, SETTINGS)))(params, keys)
     out = {}
     for i, name in enumerate(named):
         out[name] = (

@@ -12,9 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import metrics, robots
-from mjx_legs import rollout as ro
-from mjx_legs import sensing as sn
+from mjx_legs.core import robots
+from mjx_legs.core import rollout as ro
+from mjx_legs.core import sensing as sn
+from mjx_legs.core.trial import make_trial
 
 N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
 # Mean |phase difference| [deg] of L_j and R_j over the last 3 s of 30 s: at or above SPLIT_DEG
@@ -34,12 +35,7 @@ def runs():
     bodies = tuple(b for b, _ in parsed)
     rs = robots.load_set(N_LEGS, bodies)
     settings = ro.Settings(seconds=SECONDS)
-    rollout = ro.make_rollout(rs, settings)
-    times = settings.record_times()
-
-    def trial(p, key):
-        rec = rollout(p, key)
-        return metrics.rollout_metrics(rec, times, p.disabled, p.amputation_time)
+    trial = make_trial(rs, settings)
 
     params = [
         ro.default_params(rs, body=float(i), sensing=sn.SENSING[s], joint_jitter=0.02)
@@ -47,7 +43,8 @@ def runs():
         for _ in range(TRIALS)
     ]
     keys = jnp.concatenate([jax.random.split(jax.random.key(0), TRIALS)] * len(MODELS))
-    m = jax.jit(jax.vmap(trial))(jax.tree.map(lambda *x: jnp.stack(x), *params), keys)
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *params)
+    m = jax.jit(jax.vmap(lambda p, k: trial(p, k)[0]))(batch, keys)
     m = {k: np.asarray(v) for k, v in m.items()}
     return {model: {k: v[i * TRIALS : (i + 1) * TRIALS] for k, v in m.items()}
             for i, model in enumerate(MODELS)}  # fmt: skip

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import sensing as sn
+from mjx_legs.core import sensing as sn
 
 RNG = np.random.default_rng(0)
 

@@ -13,9 +13,16 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from mjx_legs import engine, robots, store, summary
-from mjx_legs import rollout as ro
-from mjx_legs import study as st
+from mjx_legs import cli
+from mjx_legs.analysis import summary
+from mjx_legs.core import robots
+from mjx_legs.core import rollout as ro
+from mjx_legs.study import compile as cp
+from mjx_legs.study import options, patterns, presets, provenance, store
+from mjx_legs.study import plan as pl
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 SWEEPS = pathlib.Path(__file__).resolve().parent.parent / "sweeps"
 
@@ -61,8 +68,8 @@ def no_compile(monkeypatch):
         raise AssertionError("compiled before validating")
 
     monkeypatch.setattr(ro, "make_rollout", boom)
-    monkeypatch.setattr(engine, "program", boom)
-    monkeypatch.setattr(engine, "compile_program", boom)
+    monkeypatch.setattr(cp, "program", boom)
+    monkeypatch.setattr(cp, "compile_program", boom)
 
 
 # --- Files ------------------------------------------------------------------------------------
@@ -91,7 +98,7 @@ def test_per_robot_alpha_table_and_for_robot():
     )
     assert s.groups[0].alpha_fixed == {4: 0.07}
     assert s.for_robot(4).groups[0].alpha_fixed == 0.07
-    assert st.expand(s, 4).alpha_fixed[0] == np.float32(0.07)
+    assert tb.expand(s, 4).alpha_fixed[0] == np.float32(0.07)
 
 
 # --- Validation: every error names the field and value, before anything compiles ---------------
@@ -146,7 +153,7 @@ def test_bad_spec_fails_with_named_field_before_compiling(
 ):
     with pytest.raises(st.StudyError) as info:
         study = st.from_dict(_bad_dict(change), "bad.toml")
-        engine.run_study(study, tmp_path)  # not reached: from_dict validates
+        runner.run_study(study, tmp_path)  # not reached: from_dict validates
     msg = str(info.value)
     for w in words:
         assert w in msg, f"{what}: {w!r} not in {msg!r}"
@@ -156,10 +163,10 @@ def test_bad_spec_fails_with_named_field_before_compiling(
 def test_bad_dataclass_study_fails_in_run_study_before_compiling(no_compile, tmp_path):
     bad = dataclasses.replace(small_study(), robots=(4, 7))
     with pytest.raises(st.StudyError, match="robots = 7"):
-        engine.run_study(bad, tmp_path)
-    unresolved = st.preset("quick", "baselines")
+        runner.run_study(bad, tmp_path)
+    unresolved = presets.preset("quick", "baselines")
     with pytest.raises(st.StudyError, match="alpha_fixed = 'intact'"):
-        engine.run_study(unresolved, tmp_path)
+        runner.run_study(unresolved, tmp_path)
 
 
 @pytest.mark.parametrize(
@@ -167,14 +174,14 @@ def test_bad_dataclass_study_fails_in_run_study_before_compiling(no_compile, tmp
 )
 def test_bad_engine_options_fail_before_compiling(option, value, no_compile, tmp_path):
     with pytest.raises(st.StudyError, match=f"{option} = {value}"):
-        engine.run_study(small_study(), tmp_path, **{option: value})
+        runner.run_study(small_study(), tmp_path, **{option: value})
     with pytest.raises(st.StudyError, match="placement = 'mesh'"):
-        engine.run_study(small_study(), tmp_path, placement="mesh")
+        runner.run_study(small_study(), tmp_path, placement="mesh")
 
 
 def test_bad_per_robot_tile_fails_before_compiling(no_compile, tmp_path):
     with pytest.raises(st.StudyError, match=r"tile\[4\] = 0"):
-        engine.run_study(small_study(), tmp_path, tile={4: 0})
+        runner.run_study(small_study(), tmp_path, tile={4: 0})
 
 
 def test_unreadable_and_malformed_files(tmp_path):
@@ -197,13 +204,35 @@ def test_unreadable_and_malformed_files(tmp_path):
 
 @pytest.mark.parametrize("n, k, count", [(4, 1, 4), (4, 2, 10), (6, 2, 21), (6, 3, 41)])
 def test_exhaustive_pattern_counts(n, k, count):
-    patterns = st.all_patterns(n, k)
-    assert len(patterns) == count == sum(math.comb(n, i) for i in range(1, k + 1))
-    assert len(set(patterns)) == count
+    pats = patterns.all_patterns(n, k)
+    assert len(pats) == count == sum(math.comb(n, i) for i in range(1, k + 1))
+    assert len(set(pats)) == count
+
+
+def test_one_pattern_parser_for_files_lists_and_the_command_line():
+    """Patterns "L1,R3;L2" read the same in a study file (string or list) and on the CLI."""
+    assert patterns.parse("L1,R3;L2") == patterns.parse(["L1,R3", "L2"]) == ("L1,R3", "L2")
+    assert patterns.parse("L1;;L2;") == ("L1", "L2")  # empty patterns between separators
+    assert patterns.parse("random") == "random" and patterns.parse("none") == "none"
+    assert patterns.legs("L1,R3;L2", 6) == [(0, 5), (1,)]
+
+    def one_group(amputation):
+        return dataclasses.replace(
+            small_study(), groups=(st.Group("g", amputation=amputation, amputation_time=1.0),)
+        )
+
+    as_text = tb.expand(one_group("L1,R2;L2"), 4)
+    as_list = tb.expand(one_group(("L1,R2", "L2")), 4)
+    cli_args = _args("amputation", "--amputation", "L1,R2;L2", "--robots", "4")
+    from_cli = tb.expand(options.from_args("amputation", cli_args), 4)
+    for t in (as_text, as_list, from_cli):
+        assert list(t.pattern) == ["L1,R2", "L2"]
+    with pytest.raises(st.StudyError, match="'L9' on 4 legs"):
+        st.validate(one_group("L1;L9"))
 
 
 def test_random_patterns_follow_the_study_and_are_reproducible():
-    draw = lambda: st.random_patterns(np.random.default_rng(3), 8, 2000, 4)  # noqa: E731
+    draw = lambda: patterns.random_patterns(np.random.default_rng(3), 8, 2000, 4)  # noqa: E731
     a = draw()
     assert a == draw()
     sizes = np.array([len(p) for p in a])
@@ -217,19 +246,19 @@ def test_random_patterns_follow_the_study_and_are_reproducible():
 def test_explicit_patterns_cycle_and_name_legs():
     g = st.Group(amputation=("L1,R3", "L2"), trials=5, amputation_time=1.0)
     s = st.Study(name="e", robots=(6,), seconds=2.0, groups=(g,))
-    t = st.expand(s, 6)
+    t = tb.expand(s, 6)
     assert list(t.pattern) == ["L1,R3", "L2", "L1,R3", "L2", "L1,R3"]
     assert t.disabled[0].tolist() == [True, False, False, False, False, True]
     assert list(t.n_amputated) == [2, 1, 2, 1, 2]
     g = st.Group(amputation="L1,R3;L2", amputation_time=1.0)  # string form, one per pattern
-    assert len(st.expand(dataclasses.replace(s, groups=(g,)), 6)) == 2
+    assert len(tb.expand(dataclasses.replace(s, groups=(g,)), 6)) == 2
 
 
 def test_all_patterns_default_one_trial_each():
     g = st.Group(amputation="all", max_amputated=2, amputation_time=1.0)
     s = st.Study(name="a", robots=(4, 6), seconds=2.0, groups=(g,))
-    assert len(st.expand(s, 4)) == 10 and len(st.expand(s, 6)) == 21
-    assert len(set(st.expand(s, 6).pattern)) == 21
+    assert len(tb.expand(s, 4)) == 10 and len(tb.expand(s, 6)) == 21
+    assert len(set(tb.expand(s, 6).pattern)) == 21
 
 
 # --- Expansion --------------------------------------------------------------------------------
@@ -237,7 +266,7 @@ def test_all_patterns_default_one_trial_each():
 
 def test_expand_columns_modes_and_randomization():
     s = small_study()
-    t = st.expand(s, 4)
+    t = tb.expand(s, 4)
     assert len(t) == 9 and list(t.trial) == list(range(9))
     assert list(t.group) == ["intact"] * 3 + ["amp"] * 4 + ["fixed"] * 2
     assert np.all(np.isinf(t.amputation_time[:3])) and np.all(t.amputation_time[3:] == 1.0)
@@ -262,7 +291,7 @@ def test_expand_columns_modes_and_randomization():
 )
 def test_modes_map_to_controller_numbers(mode, changed):
     s = st.Study(name="m", robots=(4,), groups=(st.Group(mode=mode, trials=1),))
-    t = st.expand(s, 4)
+    t = tb.expand(s, 4)
     for k, v in changed.items():
         assert getattr(t, k)[0] == v, k
 
@@ -272,36 +301,52 @@ def test_group_draws_do_not_depend_on_other_groups():
     bigger = dataclasses.replace(
         s, groups=(dataclasses.replace(s.groups[0], trials=30),) + s.groups[1:]
     )
-    a, b = st.expand(s, 4), st.expand(bigger, 4)
+    a, b = tb.expand(s, 4), tb.expand(bigger, 4)
     np.testing.assert_array_equal(a.pattern[a.group == "amp"], b.pattern[b.group == "amp"])
     np.testing.assert_array_equal(a.friction[a.group == "amp"], b.friction[b.group == "amp"])
-    other_seed = st.expand(dataclasses.replace(s, seed=1), 4)
+    other_seed = tb.expand(dataclasses.replace(s, seed=1), 4)
     assert not np.array_equal(a.friction, other_seed.friction)
 
 
 def test_series_trials_first_n_per_group():
     s = small_study(save_series=2)
-    t = st.expand(s, 4)
-    assert st.series_trials(s, t).tolist() == [0, 1, 3, 4, 7, 8]
-    assert st.series_trials(dataclasses.replace(s, save_series=0), t).tolist() == []
-    assert len(st.series_trials(dataclasses.replace(s, save_series=-1), t)) == 9
+    t = tb.expand(s, 4)
+    assert tb.series_trials(s, t).tolist() == [0, 1, 3, 4, 7, 8]
+    assert tb.series_trials(dataclasses.replace(s, save_series=0), t).tolist() == []
+    assert len(tb.series_trials(dataclasses.replace(s, save_series=-1), t)) == 9
 
 
 def test_trial_keys_depend_on_seed_and_index_only():
     import jax
 
-    a = jax.random.key_data(st.trial_keys(0, np.array([0, 1, 5])))
-    b = jax.random.key_data(st.trial_keys(0, np.array([5])))
+    a = jax.random.key_data(provenance.trial_keys(0, np.array([0, 1, 5])))
+    b = jax.random.key_data(provenance.trial_keys(0, np.array([5])))
     np.testing.assert_array_equal(a[2], b[0])
     assert not np.array_equal(a[0], a[1])
+
+
+@pytest.mark.parametrize("seed", [0, 7, 2**31 + 5, 2**32 - 1])
+def test_trial_keys_are_the_programs_keys(seed):
+    """trial_keys (walk, video, tests, benchmarks) gives exactly the keys the study program
+    derives inside jit from the table's uint32 seed and trial columns (compile._args)."""
+    import jax
+
+    s = dataclasses.replace(small_study(), seed=seed)
+    t = tb.expand(s, 4)
+    _, seeds, index = cp._args(t, np.arange(len(t)))
+    inside = jax.jit(jax.vmap(provenance.trial_key))(seeds, index)
+    outside = provenance.trial_keys(seed, t.trial)
+    np.testing.assert_array_equal(jax.random.key_data(outside), jax.random.key_data(inside))
+    with pytest.raises(ValueError, match="seed"):
+        provenance.trial_keys(-1, [0])
 
 
 # --- Presets and command line -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", st.KINDS)
+@pytest.mark.parametrize("kind", presets.KINDS)
 def test_presets(kind):
-    quick, paper = st.preset("quick", kind), st.preset("paper", kind)
+    quick, paper = presets.preset("quick", kind), presets.preset("paper", kind)
     st.validate(quick), st.validate(paper)
     assert quick.robots == (6,) and paper.robots == (4, 6, 8, 20)
     assert paper.seconds == 30.0
@@ -310,38 +355,42 @@ def test_presets(kind):
     if kind == "amputation":
         assert paper.groups[0].amputation == "random" and paper.groups[0].amputation_time == 15
     if kind == "baselines":
-        assert [g.mode for g in paper.groups] == list(st.BASELINE_MODES)
+        assert [g.mode for g in paper.groups] == list(presets.BASELINE_MODES)
         assert st.unresolved(paper) == ["fixed"]
     with pytest.raises(st.StudyError, match="name = 'fast'"):
-        st.preset("fast", kind)
+        presets.preset("fast", kind)
 
 
 def _args(kind, *argv):
-    return st.add_arguments(argparse.ArgumentParser(), kind).parse_args(list(argv))
+    return options.add_arguments(argparse.ArgumentParser(), kind).parse_args(list(argv))
 
 
 def test_from_args_overrides():
-    s = st.from_args(
+    s = options.from_args(
         "intact", _args("intact", "--robots", "4,8", "--trials", "7", "--seconds", "5")
     )
     assert s.robots == (4, 8) and s.groups[0].trials == 7 and s.seconds == 5
-    a = st.from_args("amputation", _args("amputation", "--seconds", "10"))
+    a = options.from_args("amputation", _args("amputation", "--seconds", "10"))
     assert a.groups[0].amputation_time == 5.0  # moved to mid-trial
-    a = st.from_args("amputation", _args("amputation", "--amputation", "all", "--max-legs", "2"))
-    assert len(st.expand(a, 6)) == 21
-    a = st.from_args("amputation", _args("amputation", "--amputation", "L1,R3;L2", "--trials", "4"))
-    assert list(st.expand(a, 6).pattern) == ["L1,R3", "L2", "L1,R3", "L2"]
+    a = options.from_args(
+        "amputation", _args("amputation", "--amputation", "all", "--max-legs", "2")
+    )
+    assert len(tb.expand(a, 6)) == 21
+    a = options.from_args(
+        "amputation", _args("amputation", "--amputation", "L1,R3;L2", "--trials", "4")
+    )
+    assert list(tb.expand(a, 6).pattern) == ["L1,R3", "L2", "L1,R3", "L2"]
     with pytest.raises(st.StudyError, match="robots = 5"):
-        st.from_args("intact", _args("intact", "--robots", "4,5"))
+        options.from_args("intact", _args("intact", "--robots", "4,5"))
     with pytest.raises(st.StudyError, match="--robots = 'x'"):
-        st.from_args("intact", _args("intact", "--robots", "x"))
+        options.from_args("intact", _args("intact", "--robots", "x"))
 
 
 def test_with_fixed_alpha_fills_placeholders_only():
-    s = st.preset("quick", "baselines")
-    r = st.with_fixed_alpha(s, {6: 0.08})
+    s = presets.preset("quick", "baselines")
+    r = presets.with_fixed_alpha(s, {6: 0.08})
     assert st.unresolved(r) == [] and r.for_robot(6).groups[1].alpha_fixed == 0.08
-    assert st.expand(r, 6).alpha_fixed[np.flatnonzero(st.expand(r, 6).mode == "fixed")[0]] == (
+    assert tb.expand(r, 6).alpha_fixed[np.flatnonzero(tb.expand(r, 6).mode == "fixed")[0]] == (
         np.float32(0.08)
     )
 
@@ -354,7 +403,7 @@ class _Dev:
 
 
 def test_plan_tiles_are_aligned_to_global_trial_indices():
-    plan = engine.Plan(n_trials=11, tile=2, n_devices=2, chunk_size=6)
+    plan = pl.Plan(n_trials=11, tile=2, n_devices=2, chunk_size=6)
     assert plan.n_chunks == 2 and plan.chunk(1).tolist() == [6, 7, 8, 9, 10]
     calls = plan.calls(plan.chunk(1))
     assert [[t.tolist() for t, _ in call] for call in calls] == [[[6, 7], [8, 9]], [[10, 10]]]
@@ -362,49 +411,49 @@ def test_plan_tiles_are_aligned_to_global_trial_indices():
     covered = np.concatenate([plan.chunk(c) for c in range(plan.n_chunks)])
     assert covered.tolist() == list(range(11))
     with pytest.raises(ValueError, match="multiple of tile"):
-        engine.Plan(n_trials=11, tile=2, n_devices=1, chunk_size=3)
+        pl.Plan(n_trials=11, tile=2, n_devices=1, chunk_size=3)
 
 
 def test_make_plan_rounds_chunks_to_whole_tiles():
-    from mjx_legs import robots
+    from mjx_legs.core import robots
 
     r, s = robots.load_robot(4), ro.Settings(seconds=1.0)
-    assert engine.make_plan(r, s, 9, [_Dev()], chunk_size=3, tile=2).chunk_size == 4
-    assert engine.make_plan(r, s, 9, [_Dev()] * 3, tile=2).chunk_size == 6  # one call
-    assert engine.make_plan(r, s, 9, [_Dev()], tile=4).tile == 4
+    assert pl.make_plan(r, s, 9, [_Dev()], chunk_size=3, tile=2).chunk_size == 4
+    assert pl.make_plan(r, s, 9, [_Dev()] * 3, tile=2).chunk_size == 6  # one call
+    assert pl.make_plan(r, s, 9, [_Dev()], tile=4).tile == 4
 
 
 def test_tile_choice_is_a_power_of_two_within_bounds():
-    from mjx_legs import robots
+    from mjx_legs.core import robots
 
     r, s = robots.load_robot(4), ro.Settings(seconds=30.0)
-    assert engine.choose_tile(r, s, 1000, _Dev()) == engine.MAX_TILE["cpu"]
-    assert engine.choose_tile(r, s, 5, _Dev()) == 8  # next power of two of a small study
-    assert engine.choose_tile(r, s, 1, _Dev()) == engine.MIN_TILE
-    per = engine.bytes_per_trial(r, s)
-    assert engine.choose_tile(r, s, 1000, _Dev(), memory_budget=5 * per) == 4
-    assert engine.choose_tile(r, s, 1000, _Dev(), memory_budget=1) == engine.MIN_TILE
+    assert pl.choose_tile(r, s, 1000, _Dev()) == pl.MAX_TILE["cpu"]
+    assert pl.choose_tile(r, s, 5, _Dev()) == 8  # next power of two of a small study
+    assert pl.choose_tile(r, s, 1, _Dev()) == pl.MIN_TILE
+    per = pl.bytes_per_trial(r, s)
+    assert pl.choose_tile(r, s, 1000, _Dev(), memory_budget=5 * per) == 4
+    assert pl.choose_tile(r, s, 1000, _Dev(), memory_budget=1) == pl.MIN_TILE
 
 
 def test_run_key_changes_with_whatever_changes_results():
-    from mjx_legs import robots
+    from mjx_legs.core import robots
 
     r, s = robots.load_robot(4), small_study()
-    plan = engine.Plan(9, 2, 1, 2)
-    key = engine.run_key(s, r, plan, [_Dev()], "device")
-    assert engine.run_key(s, r, plan, [_Dev()], "device", deterministic=False) == key  # CPU
-    assert key == engine.run_key(s, r, plan, [_Dev()], "device")
+    plan = pl.Plan(9, 2, 1, 2)
+    key = provenance.run_key(s, r, plan, [_Dev()], "device")
+    assert provenance.run_key(s, r, plan, [_Dev()], "device", deterministic=False) == key  # CPU
+    assert key == provenance.run_key(s, r, plan, [_Dev()], "device")
     noisier = dataclasses.replace(
         s, groups=(dataclasses.replace(s.groups[0], noise=0.2),) + s.groups[1:]
     )
     other_robot = dataclasses.replace(s, robots=(4, 6))  # adding a robot keeps legs4's chunks
-    assert engine.run_key(other_robot, r, plan, [_Dev()], "device") == key
+    assert provenance.run_key(other_robot, r, plan, [_Dev()], "device") == key
     changed = [
-        engine.run_key(noisier, r, plan, [_Dev()], "device"),
-        engine.run_key(s, r, engine.Plan(9, 2, 1, 4), [_Dev()], "device"),
-        engine.run_key(s, r, engine.Plan(9, 4, 1, 4), [_Dev()], "device"),
-        engine.run_key(s, r, plan, [_Dev()], "spmd"),
-        engine.run_key(s, robots.load_robot(6), plan, [_Dev()], "device"),
+        provenance.run_key(noisier, r, plan, [_Dev()], "device"),
+        provenance.run_key(s, r, pl.Plan(9, 2, 1, 4), [_Dev()], "device"),
+        provenance.run_key(s, r, pl.Plan(9, 4, 1, 4), [_Dev()], "device"),
+        provenance.run_key(s, r, plan, [_Dev()], "spmd"),
+        provenance.run_key(s, robots.load_robot(6), plan, [_Dev()], "device"),
     ]
     assert key not in changed and len(set(changed)) == len(changed)
 
@@ -433,7 +482,7 @@ def _fake_results(table, n_series=2, n_time=5):
 
 def test_dataset_round_trip_and_summary(tmp_path):
     s = small_study()
-    t = st.expand(s, 4)
+    t = tb.expand(s, 4)
     ds = store.build_dataset(
         t,
         _fake_results(t),
@@ -474,6 +523,8 @@ def test_mean_ci_and_converged_alpha():
         }
     )
     assert summary.mean_converged_alpha(ds) == pytest.approx(0.2)
+    # The baselines' reference (study layer) is the same statistic as the summary's.
+    assert runner.mean_converged_alpha(ds) == summary.mean_converged_alpha(ds)
 
 
 def test_atomic_chunk_write(tmp_path):
@@ -497,13 +548,11 @@ def test_atomic_chunk_write(tmp_path):
 
 def test_sweep_and_cli_reject_bad_options_before_compiling(no_compile, tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
-        engine.sweep_main("intact", ["--robots", "4,5", "--out", str(tmp_path)])
+        cli.sweep_main("intact", ["--robots", "4,5", "--out", str(tmp_path)])
     assert info.value.code == 2 and "robots = 5" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        engine.sweep_main("amputation", ["--amputation", "L9", "--robots", "4"])
+        cli.sweep_main("amputation", ["--amputation", "L9", "--robots", "4"])
     assert "'L9'" in capsys.readouterr().err
-    from mjx_legs import cli
-
     with pytest.raises(SystemExit) as info:
         cli.main(["study", "--kind", "amputation", "--trials", "-1", "--out", str(tmp_path)])
     assert info.value.code == 2 and "trials = -1" in capsys.readouterr().err
@@ -511,18 +560,20 @@ def test_sweep_and_cli_reject_bad_options_before_compiling(no_compile, tmp_path,
 
 def test_fixed_alpha_from_intact_results(no_compile, tmp_path):
     s = small_study()
-    t = st.expand(s, 4)
+    t = tb.expand(s, 4)
     res = _fake_results(t)
     ds = store.build_dataset(t, res, ("L1", "L2", "R1", "R2"), np.arange(5) * 0.1, {"n_legs": 4})
     store.write_dataset(ds, tmp_path / "intact-legs4.nc")
     ok = ~res["m.fell"] & ~res["m.diverged"]
     expected = float(res["m.alpha_end"][ok].mean())
-    baselines = dataclasses.replace(st.preset("quick", "baselines"), robots=(4,))
+    baselines = dataclasses.replace(presets.preset("quick", "baselines"), robots=(4,))
     for source in (tmp_path, tmp_path / "intact-legs4.nc"):
-        alpha = engine.fixed_alpha_reference(baselines, tmp_path, intact=source)
+        alpha = runner.fixed_alpha_reference(baselines, tmp_path, intact=source)
         assert alpha == {4: pytest.approx(expected)}
     with pytest.raises(FileNotFoundError, match="legs6"):
-        engine.fixed_alpha_reference(st.preset("quick", "baselines"), tmp_path, intact=tmp_path)
+        runner.fixed_alpha_reference(
+            presets.preset("quick", "baselines"), tmp_path, intact=tmp_path
+        )
 
 
 def test_model_names_expand_to_body_and_sensing():
@@ -536,7 +587,7 @@ def test_model_names_expand_to_body_and_sensing():
             st.Group(name="c", trials=1, model="as_written+sensing"),
         ),
     )
-    t = st.expand(st.validate(s), 4)
+    t = tb.expand(st.validate(s), 4)
     assert list(t.body) == [robots.DEFAULT_BODY] * 2 + ["as_written"] * 2
     assert list(t.sensing) == ["lab", "lab", "as_written", "lab"]
     assert t.bodies == (robots.DEFAULT_BODY, "as_written")
@@ -551,5 +602,7 @@ def test_model_names_expand_to_body_and_sensing():
 
 
 def test_sweep_options_set_every_groups_model_and_substeps():
-    s = st.from_args("baselines", _args("baselines", "--model", "as_written", "--substeps", "4"))
+    s = options.from_args(
+        "baselines", _args("baselines", "--model", "as_written", "--substeps", "4")
+    )
     assert {g.model for g in s.groups} == {"as_written"} and s.substeps == 4

@@ -20,8 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs import metrics, robots
-from mjx_legs import rollout as ro
+from mjx_legs.core import robots
+from mjx_legs.core import rollout as ro
+from mjx_legs.core.trial import make_trial
 
 N_LEGS = 6
 TRIALS = 4
@@ -35,17 +36,13 @@ def _study(substeps: int) -> dict[str, np.ndarray]:
     """Metrics of TRIALS intact 30 s trials (the study's randomization, keys 0..TRIALS-1)."""
     robot = robots.load_robot(N_LEGS)
     settings = ro.Settings(seconds=30.0, substeps=substeps)
-    rollout = ro.make_rollout(robot, settings)
-    times = settings.record_times()
-
-    def trial(p, key):
-        rec = rollout(p, key)
-        return metrics.rollout_metrics(rec, times, p.disabled, p.amputation_time)
+    trial = make_trial(robot, settings)
 
     base = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
     params = jax.tree.map(lambda x: jnp.broadcast_to(x, (TRIALS,) + jnp.shape(x)), base)
     keys = jax.random.split(jax.random.key(0), TRIALS)
-    return {k: np.asarray(v) for k, v in jax.jit(jax.vmap(trial))(params, keys).items()}
+    metrics = jax.jit(jax.vmap(lambda p, k: trial(p, k)[0]))(params, keys)
+    return {k: np.asarray(v) for k, v in metrics.items()}
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,9 @@ where none works.
 import numpy as np
 import pytest
 
-from mjx_legs import cli, robots, video
+from mjx_legs import cli
+from mjx_legs.core import robots
+from mjx_legs.presentation import video
 
 N_LEGS = 4
 W, H = 160, 120
