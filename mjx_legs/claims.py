@@ -15,19 +15,24 @@ Which trials feed which claim
 - A trial that fell or diverged counts as "no gait formed" (gait times), "not walking" and
   "not locked"; it is left out of alpha, duty-factor and speed statistics (meaningless there).
 
-Statistics (all two-sided 95 %)
--------------------------------
+Statistics (all two-sided 95 %, :mod:`mjx_legs.stats` on scipy.stats)
+--------------------------------------------------------------------
 - Fractions: Wilson score interval (exact enough for small n and for 0 % / 100 %, where the
   normal approximation collapses to a zero-width interval).
-- Medians, differences and ratios of medians, coefficients of variation: percentile bootstrap,
-  N_BOOT resamples of the trials (each group resampled on its own), fixed seed BOOT_SEED so a
-  table is reproducible.
-- Gait-formed and re-adaptation times are censored: "never" (``+inf``) is replaced by the time
-  that was left to observe (the horizon, or horizon - amputation time), which is longer than
-  any finite value. Medians and their CIs are then finite; a median equal to the censoring
-  time reads "never" (more than half of the trials never formed a gait); a "never" estimate
-  passes no upper bound, and a CI reaching "never" is at most "partly", even when fewer seconds
-  were left to observe than the bound (short trials).
+- Medians, differences and ratios of medians, coefficients of variation: BCa bootstrap
+  (percentile where BCa is undefined, e.g. identical trials), stats.N_RESAMPLES resamples of
+  the trials (each group resampled on its own), fixed seed stats.SEED so a table is
+  reproducible.
+- Median gait-formed (1b) and re-adaptation (4c) times: Kaplan-Meier median of right-censored
+  times: a trial that never formed a gait (``+inf``, or a failed trial) is censored at the
+  time that was left to observe it (the horizon, or horizon - amputation time); the CI inverts
+  the survival function's pointwise band (stats.time_to_event). A median that is not reached
+  (half or more of the trials never formed a gait) reads "never" and is stored as the time
+  left; a "never" estimate passes no upper bound, and a CI reaching "never" is at most
+  "partly", even when fewer seconds were left to observe than the bound (short trials).
+- Differences of median gait-formed times between groups (5a, 5b): bootstrap as above of the
+  times with "never" replaced by the horizon (one censoring time for all trials, so a median
+  below it is the Kaplan-Meier median).
 
 Verdict rules
 -------------
@@ -46,14 +51,14 @@ out, and listed in the row).
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import xarray as xr
 
-from mjx_legs import metrics, summary
+from mjx_legs import metrics, stats, summary
+from mjx_legs.summary import horizon
 
 # --- Thresholds (each is a reading of a phrase of one of the study's claims) --------------
 
@@ -93,10 +98,6 @@ FLUCTUATION_WINDOW_S = metrics.STEADY_S  # [s]
 # "in_phase" (a stricter bar than a majority: the claim is about every trial without feedback).
 IN_PHASE_FRACTION = 0.9
 
-N_BOOT = 2000  # bootstrap resamples (CI end points stable to about +-1 % of the CI width)
-BOOT_SEED = 0
-Z95 = summary.Z95
-
 VERDICTS = ("reproduced", "partly", "not reproduced", "not measured")
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_MEASURED = VERDICTS
 
@@ -132,47 +133,12 @@ def expected_gaits(n_legs: int) -> tuple[str, ...]:
 # --- Statistics -------------------------------------------------------------------------------
 
 
-def wilson_ci(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a fraction k / n; (nan, nan) for n = 0."""
-    if n == 0:
-        return math.nan, math.nan
-    p = k / n
-    den = 1 + z**2 / n
-    mid = (p + z**2 / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
-
-
-def bootstrap(
-    stat: Callable[..., np.ndarray],
-    *samples: np.ndarray,
-    n_boot: int = N_BOOT,
-    seed: int = BOOT_SEED,
-) -> tuple[float, float, float]:
-    """(estimate, lo, hi): ``stat`` on the samples and its 95 % percentile-bootstrap interval.
-
-    ``stat(*arrays)`` takes arrays with a leading resample axis (B, n_i, ...) and returns (B,).
-    Each sample (n_i, ...) is resampled on its own (independent groups). Empty sample: NaNs.
-    """
-    samples = [np.asarray(s, float) for s in samples]
-    if any(len(s) == 0 for s in samples):
-        return math.nan, math.nan, math.nan
-    est = float(stat(*[s[None] for s in samples])[0])
-    rng = np.random.default_rng(seed)
-    boots = stat(*[s[rng.integers(0, len(s), (n_boot, len(s)))] for s in samples])
-    boots = boots[np.isfinite(boots)]
-    if boots.size == 0:
-        return est, math.nan, math.nan
-    lo, hi = np.percentile(boots, [2.5, 97.5])
-    return est, float(lo), float(hi)
-
-
 def _median(x):
     return np.median(x, axis=1)
 
 
 def _censored(times: np.ndarray, censor) -> np.ndarray:
-    """Times with "never" (inf, or NaN for a failed trial) replaced by the censoring time."""
+    """Times with "never" (inf, or NaN) replaced by the censoring time."""
     times = np.asarray(times, float)
     return np.where(np.isfinite(times), times, np.broadcast_to(censor, times.shape))
 
@@ -213,16 +179,6 @@ def best(verdicts: Sequence[str]) -> str:
 
 
 # --- Trial selection --------------------------------------------------------------------------
-
-
-def horizon(ds: xr.Dataset) -> float:
-    """[s] simulated time per trial, from the study JSON in the file (else the last record)."""
-    try:
-        return float(json.loads(ds.attrs["study"])["seconds"])
-    except (KeyError, TypeError, ValueError):
-        if "time" in ds.coords and ds.sizes.get("time", 0):
-            return float(ds.time.values[-1])
-        return math.inf
 
 
 def _select(ds: xr.Dataset, mask) -> xr.Dataset:
@@ -278,15 +234,15 @@ def baseline_trials(res: Mapping[str, xr.Dataset], mode: str) -> xr.Dataset | No
 
 
 def gait_times(ds: xr.Dataset) -> np.ndarray:
-    """(n,) [s] gait-formed times censored at the horizon; failed trials count as never."""
-    t = np.where(_failed(ds), np.inf, ds.gait_time.values)
-    return _censored(t, horizon(ds))
+    """(n,) [s] gait-formed times, +inf = never; failed trials count as never. Censored at
+    horizon(ds)."""
+    return np.where(_failed(ds), np.inf, ds.gait_time.values.astype(float))
 
 
 def readapt_times(ds: xr.Dataset) -> np.ndarray:
-    """(n,) [s] re-adaptation times censored at the time left after the amputation."""
-    t = np.where(_failed(ds), np.inf, ds.readapt_time.values)
-    return _censored(t, horizon(ds) - ds.amputation_time.values)
+    """(n,) [s] re-adaptation times, +inf = never; failed trials count as never. Censored at
+    the time left after the amputation, horizon(ds) - amputation_time."""
+    return np.where(_failed(ds), np.inf, ds.readapt_time.values.astype(float))
 
 
 def locked_at_end(ds: xr.Dataset) -> np.ndarray:
@@ -448,7 +404,7 @@ def _fraction_row(claim, part, robot, measure, hits, side, threshold, **kw) -> d
         robot,
         measure,
         value,
-        wilson_ci(int(hits.sum()), n),
+        stats.proportion_ci(int(hits.sum()), n),
         n,
         side,
         threshold,
@@ -464,11 +420,32 @@ def _median_row(claim, part, robot, measure, x, side, threshold, unit, **kw) -> 
         part,
         robot,
         measure,
-        *_split(bootstrap(_median, x)),
+        *_split(stats.bootstrap_ci(_median, x)),
         len(x),
         side,
         threshold,
         unit,
+        **kw,
+    )
+
+
+def _time_row(claim, part, robot, measure, times, censor, side, threshold, never_at, **kw):
+    """A median time to an event: Kaplan-Meier median and CI of ``times`` (+inf = never)
+    right-censored at ``censor``; "not reached" (inf) is stored and shown as ``never_at``."""
+    km = stats.time_to_event(times, censor)
+    value, lo, hi = np.minimum([km.median, km.low, km.high], never_at)
+    return _row(
+        claim,
+        part,
+        robot,
+        measure,
+        value,
+        (lo, hi),
+        km.n,
+        side,
+        threshold,
+        "s",
+        never_at=never_at,
         **kw,
     )
 
@@ -496,19 +473,26 @@ def claim1(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
     t, h = gait_times(ds), horizon(ds)
     return [
         _fraction_row(
-            1, "a", n, "fraction of intact trials forming a gait", t < h, ">", MAJORITY, source=src
+            1,
+            "a",
+            n,
+            "fraction of intact trials forming a gait",
+            np.isfinite(t),
+            ">",
+            MAJORITY,
+            source=src,
         ),
-        _median_row(
+        _time_row(
             1,
             "b",
             n,
             "median gait-formed time (never = censored at the horizon)",
             t,
+            h,
             "<=",
             FEW_STEPS_S,
-            "s",
-            source=src,
             never_at=h,
+            source=src,
             note=f"{FEW_STEPS_CYCLES} CPG cycles at {CPG_HZ} Hz",
         ),
     ]
@@ -555,7 +539,7 @@ def claim3(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
         note = "per leg: " + " ".join(
             f"{leg}:{c:.2f}" for leg, c in zip(ds.leg.values, cv_legs, strict=True)
         )
-        est, ci = _split(bootstrap(_max_cv, alpha))
+        est, ci = _split(stats.bootstrap_ci(_max_cv, alpha))
         rows.append(
             _row(
                 3, "a", n, measure_a, est, ci, len(alpha), "<", ALPHA_CV_MAX, source=src, note=note
@@ -617,17 +601,17 @@ def claim4(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
     # amputation and stay locked: gait_formed_time does not ask for a change of pattern.
     at_once = float(np.mean(ds.readapt_time.values == 0.0))
     rows.append(
-        _median_row(
+        _time_row(
             4,
             "c",
             n,
             measures["c"],
             readapt_times(ds),
+            left,
             "<=",
             READAPT_MAX_S,
-            "s",
+            never_at=float(np.max(left)),
             source=src,
-            never_at=float(np.min(left)),
             note=f"{at_once:.0%} locked from the amputation on (0 s)",
         )
     )
@@ -637,7 +621,7 @@ def claim4(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
     intact, isrc = intact_trials(res)
     if intact is not None:
         ref = _finite(intact.speed_end.values[~_failed(intact)])
-        est, ci = _split(bootstrap(lambda a, b: _median(a) - _median(b), amp_speed, ref))
+        est, ci = _split(stats.bootstrap_ci(lambda a, b: _median(a) - _median(b), amp_speed, ref))
         rows.append(
             _row(
                 4,
@@ -690,9 +674,8 @@ def claim5(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
     def diff_row(part, x, y):
         if x is None or y is None:
             return _missing(5, part, n, measures[part], "no baselines results (or group)")
-        est, ci = _split(
-            bootstrap(lambda a, b: _median(a) - _median(b), gait_times(x), gait_times(y))
-        )
+        tx, ty = _censored(gait_times(x), horizon(x)), _censored(gait_times(y), horizon(y))
+        est, ci = _split(stats.bootstrap_ci(lambda a, b: _median(a) - _median(b), tx, ty))
         side = "<" if part == "a" else ">"
         return _row(
             5,
@@ -718,7 +701,7 @@ def claim5(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
         return rows
     fx, ax = _finite(alpha_fluctuation(fast)), _finite(alpha_fluctuation(adaptive))
     if fx.size and ax.size:
-        est, ci = _split(bootstrap(lambda a, b: _median(a) / _median(b), fx, ax))
+        est, ci = _split(stats.bootstrap_ci(lambda a, b: _median(a) / _median(b), fx, ax))
         rows.append(
             _row(
                 5,
@@ -737,7 +720,7 @@ def claim5(n: int, res: Mapping[str, xr.Dataset]) -> list[dict]:
     else:
         rows.append(_missing(5, "c1", n, measures["c1"], "no saved alpha series"))
     lf, la = locked_at_end(fast).astype(float), locked_at_end(adaptive).astype(float)
-    est, ci = _split(bootstrap(lambda a, b: a.mean(axis=1) - b.mean(axis=1), lf, la))
+    est, ci = _split(stats.bootstrap_ci(lambda a, b: a.mean(axis=1) - b.mean(axis=1), lf, la))
     rows.append(
         _row(
             5,
@@ -891,9 +874,11 @@ RULES_MARKDOWN = f"""## How the verdicts are computed
 - A claim's parts combine per robot (reproduced only if every part is measured and reproduced;
   not reproduced if no part is at least partly; else partly); parts 5c1/5c2 are alternative
   readings of "unstable", the better one counts. Robots combine by the same rule.
-- CIs: Wilson score for fractions; percentile bootstrap ({N_BOOT} resamples, seed {BOOT_SEED})
-  for medians, their differences and ratios, and coefficients of variation. Gait-formed and
-  re-adaptation times are censored at the time left to observe ("never").
+- CIs: Wilson score for fractions; BCa bootstrap ({stats.N_RESAMPLES} resamples, seed
+  {stats.SEED}; percentile where BCa is undefined) for medians, their differences and ratios,
+  and coefficients of variation. Median gait-formed and re-adaptation times: Kaplan-Meier,
+  a trial without a gait right-censored at the time left to observe it; "never" = the median
+  is not reached.
 - Thresholds: a few walking steps = {FEW_STEPS_CYCLES} cycles at {CPG_HZ} Hz = {FEW_STEPS_S:.2f} s;
   a gait forms / most walk = more than {MAJORITY:.0%} of the trials; animal gait = more than
   {EXPECTED_GAIT_FRACTION:.0%} of intact trials in the expected class; narrow range = per-leg

@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from mjx_legs import claims, metrics, plots, store, summary
+from mjx_legs import claims, metrics, plots, stats, store, summary
 
 KINDS = ("intact", "amputation", "baselines", "sensitivity")
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")
@@ -574,7 +574,7 @@ def sensitivity_table(ds: xr.Dataset) -> list[dict]:
         gt = np.where(failed, np.inf, sel.gait_time.values)
         formed = np.isfinite(gt)
         row["formed"] = float(formed.mean())
-        row["formed_lo"], row["formed_hi"] = claims.wilson_ci(int(formed.sum()), n)
+        row["formed_lo"], row["formed_hi"] = stats.proportion_ci(int(formed.sum()), n)
         row["gait_time"], row["gait_time_lo"], row["gait_time_hi"] = _median_iqr(
             np.where(formed, gt, h)
         )
@@ -587,7 +587,7 @@ def sensitivity_table(ds: xr.Dataset) -> list[dict]:
             rt = np.where(failed, np.inf, sel.readapt_time.values)
             reformed = np.isfinite(rt)
             row["reformed"] = float(reformed.mean())
-            row["reformed_lo"], row["reformed_hi"] = claims.wilson_ci(int(reformed.sum()), n)
+            row["reformed_lo"], row["reformed_hi"] = stats.proportion_ci(int(reformed.sum()), n)
             left = h - sel.amputation_time.values
             row["readapt_time"], row["readapt_time_lo"], row["readapt_time_hi"] = _median_iqr(
                 np.where(reformed, rt, left)

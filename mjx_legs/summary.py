@@ -1,31 +1,36 @@
 """Per-robot, per-group summary of study results (the table the sweep scripts print).
 
+Groups: the ``group`` coordinate (``Dataset.groupby``), rows in the order the groups first
+appear in the file.
 Walking: a trial walks if it did not fall, did not diverge and its forward speed over the
 last 3 s (``speed_end``, after the amputation if there was one) exceeds WALKING_MIN_SPEED.
-Speed: mean of ``speed_end`` over the trials with a finite speed, with a 95 % confidence
-interval from the normal approximation, mean +- 1.96 sd / sqrt(n) (for n < 30 this is up to
-about 20 % narrower than Student's t: at n = 8, t = 2.36).
-Gait-formed time: median of ``gait_time`` over all trials, a trial that never formed a gait
-counting as +inf ("never" when more than half never did); "formed" = fraction with a finite
-gait time. Gait classes: counts of ``gait_class_end`` (the last 3 s).
+Speed: mean of ``speed_end`` over the trials with a finite speed, with the half-width of its
+95 % Student t interval (:func:`mjx_legs.stats.mean_ci`).
+Gait-formed time: Kaplan-Meier median of ``gait_time`` (:func:`mjx_legs.stats.time_to_event`),
+a trial that never formed a gait (+inf) right-censored at the trial's length (:func:`horizon`);
+"never" when the median is not reached (half or more never formed one). "formed" = fraction
+with a finite gait time. Re-adaptation time: the same over the amputated trials (finite or
++inf ``readapt_time``), censored at the time left after the amputation. Gait classes: counts
+of ``gait_class_end`` (the last 3 s).
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
 from collections.abc import Mapping
 
 import numpy as np
 import xarray as xr
 
-from mjx_legs import store
+from mjx_legs import stats, store
 from mjx_legs.metrics import GAIT_CLASSES
 
 # [m/s] a walking robot moves forward faster than this over the last 3 s: 2 cm/s, about a
 # tenth of the 6-legged robot's intact speed and well above the drift of a robot that only
 # treads in place.
 WALKING_MIN_SPEED = 0.02
-Z95 = 1.96  # two-sided 95 % quantile of the normal distribution
 
 
 def walking(ds: xr.Dataset) -> xr.DataArray:
@@ -33,14 +38,14 @@ def walking(ds: xr.Dataset) -> xr.DataArray:
     return ~ds.fell & ~ds.diverged & (ds.speed_end > WALKING_MIN_SPEED)
 
 
-def mean_ci(x: np.ndarray) -> tuple[float, float]:
-    """(mean, half-width of the 95 % CI) of the finite values of x; NaN if there are none."""
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return float("nan"), float("nan")
-    half = Z95 * x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else float("nan")
-    return float(x.mean()), float(half)
+def horizon(ds: xr.Dataset) -> float:
+    """[s] simulated time per trial, from the study JSON in the file (else the last record)."""
+    try:
+        return float(json.loads(ds.attrs["study"])["seconds"])
+    except (KeyError, TypeError, ValueError):
+        if "time" in ds.coords and ds.sizes.get("time", 0):
+            return float(ds.time.values[-1])
+        return math.inf
 
 
 def mean_converged_alpha(ds: xr.Dataset) -> float:
@@ -53,28 +58,33 @@ def mean_converged_alpha(ds: xr.Dataset) -> float:
 
 def summarize(ds: xr.Dataset) -> list[dict]:
     """One row per group of a results Dataset (see the module docstring)."""
-    rows = []
-    for group in dict.fromkeys(ds.group.values.tolist()):  # groups in file order
-        g = ds.isel(trial=np.flatnonzero(ds.group.values == group))
-        speed, ci = mean_ci(g.speed_end.values)
-        gait_time = g.gait_time.values
-        classes = np.bincount(g.gait_class_end.values.astype(int), minlength=len(GAIT_CLASSES))
-        row = {
-            "robot": int(ds.attrs.get("n_legs", ds.sizes["leg"])),
-            "group": str(group),
-            "trials": int(g.sizes["trial"]),
-            "walking": float(walking(g).mean()),
-            "speed": speed,
-            "speed_ci": ci,
-            "formed": float(np.isfinite(gait_time).mean()),
-            "gait_time_median": float(np.median(gait_time)),
-            "classes": {GAIT_CLASSES[i]: int(c) for i, c in enumerate(classes) if c},
-        }
-        readapt = g.readapt_time.values
-        if np.any(~np.isnan(readapt)):
-            row["readapt_median"] = float(np.nanmedian(readapt))
-        rows.append(row)
-    return rows
+    n_legs = int(ds.attrs.get("n_legs", ds.sizes["leg"]))
+    h = horizon(ds)
+    rows = {label: _group_row(g, n_legs, h) for label, g in ds.groupby("group")}
+    return [rows[label] for label in dict.fromkeys(ds.group.values.tolist())]  # file order
+
+
+def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
+    speed, _, speed_hi = stats.mean_ci(g.speed_end.values)
+    gait = stats.time_to_event(g.gait_time.values, h)
+    classes = np.bincount(g.gait_class_end.values.astype(int), minlength=len(GAIT_CLASSES))
+    row = {
+        "robot": n_legs,
+        "group": str(g.group.values[0]),
+        "trials": int(g.sizes["trial"]),
+        "walking": float(walking(g).mean()),
+        "speed": speed,
+        "speed_ci": speed_hi - speed,  # half-width of the t interval
+        "formed": gait.formed,
+        "gait_time_median": gait.median,
+        "classes": {GAIT_CLASSES[i]: int(c) for i, c in enumerate(classes) if c},
+    }
+    readapt = g.readapt_time.values
+    amputated = ~np.isnan(readapt)
+    if amputated.any():
+        left = h - g.amputation_time.values[amputated]
+        row["readapt_median"] = stats.time_to_event(readapt[amputated], left).median
+    return row
 
 
 def summarize_files(paths: Mapping[int, str | os.PathLike]) -> list[dict]:

@@ -156,19 +156,6 @@ def part(rows, claim, part_, robot=4):
 # --- Statistics and rules ---------------------------------------------------------------------
 
 
-def test_wilson_interval_and_bootstrap():
-    lo, hi = claims.wilson_ci(0, 10)
-    assert lo == 0 and hi == pytest.approx(0.2775, abs=1e-4)
-    lo, hi = claims.wilson_ci(5, 10)
-    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
-    assert all(math.isnan(x) for x in claims.wilson_ci(0, 0))
-    est, lo, hi = claims.bootstrap(claims._median, np.full(7, 2.0))
-    assert est == lo == hi == 2.0
-    est, lo, hi = claims.bootstrap(claims._median, np.arange(101.0))
-    assert est == 50 and 40 < lo < 50 < hi < 60
-    assert math.isnan(claims.bootstrap(claims._median, np.zeros(0))[0])
-
-
 @pytest.mark.parametrize(
     "value, lo, hi, side, thr, expected",
     [

@@ -462,10 +462,7 @@ def test_dataset_round_trip_and_summary(tmp_path):
     assert "legs" in table.splitlines()[0] and len(table.splitlines()) == 5
 
 
-def test_mean_ci_and_converged_alpha():
-    m, h = summary.mean_ci(np.array([1.0, 2.0, 3.0, np.nan]))
-    assert m == 2.0 and h == pytest.approx(1.96 * 1.0 / np.sqrt(3))
-    assert np.isnan(summary.mean_ci(np.array([np.nan]))[0])
+def test_converged_alpha():
     ds = xr.Dataset(
         {
             "alpha_end": (("trial", "leg"), [[0.1, 0.3], [9.0, 9.0]]),
