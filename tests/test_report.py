@@ -11,10 +11,11 @@ import json
 import math
 import pathlib
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from mjx_legs import claims, cli, metrics, report, robots, store
+from mjx_legs import claims, cli, metrics, plots, report, robots, store
 from mjx_legs import study as st
 
 DT = 1 / 27
@@ -516,3 +517,129 @@ def test_run_table_shows_the_engine_wall_time():
     assert report._wall_text({}, 12.4) == "12 s"
     engine_attrs = {"compile_wait_s": 80.2, "run_s": 19.6, "wall_s": 99.8}
     assert report._wall_text(engine_attrs, 99.8) == "100 s (compile wait 80 s, run 20 s)"
+
+
+# --- Explanations and figure layout ------------------------------------------------------------
+
+
+def edge_case_results(zero: int, trials: int = 40):
+    """4 legs: ``zero`` of ``trials`` amputated trials locked through the amputation (0 s), the
+    rest re-adapting at 2 s; fixed-alpha baselines locked from the first record."""
+    amp = fake_dataset(
+        amputation_study(trials=trials),
+        readapt_time=np.where(np.arange(trials) < zero, 0.0, 2.0),
+    )
+    base = fake_dataset(
+        baselines_study(trials=6),
+        gait_time=lambda t: by_mode(t, {"fixed": DT, "none": np.inf}, 3.0),
+    )
+    return {4: {"intact": fake_dataset(intact_study()), "amputation": amp, "baselines": base}}
+
+
+def test_explanations_give_the_numbers_and_the_edge_cases():
+    results = edge_case_results(zero=30)
+    rows = claims.evaluate(results)
+    why = report.explain(rows, results)
+    assert set(why) == set(range(1, 7)) and all(why.values())
+    text = {c: " ".join(s) for c, s in why.items()}
+    # claim 1: the counts and the median from the claims table
+    assert "40/40 = 100 %" in text[1] and part(rows, 1, "b")["text"].split(" [")[0] in text[1]
+    # claim 4c rests on trials locked through the amputation: counted, and the pattern checked
+    c = part(rows, 4, "c")
+    assert c["text"].split(" [")[0] in text[4]
+    assert "30 of 40 trials on 4 legs were locked from the amputation on" in text[4]
+    # locked before: some remaining pair in antiphase (the fake legs alternate 0, pi)
+    remaining = ~results[4]["amputation"].disabled.values
+    mixed = remaining[:, ::2].any(axis=1) & remaining[:, 1::2].any(axis=1)
+    before = int((mixed & (np.arange(40) < 30)).sum())
+    assert 0 < before < 30
+    assert f"{before} of them were locked by the same test in the 3 s before" in text[4]
+    assert "re-adaptation time is 0 s" in text[4]
+    assert "differ by a median of 0 deg" in text[4] and "no new gait formed" in text[4]
+    # claim 5a rests on fixed alpha "forming" a gait at once
+    assert "6 of 6 fixed-alpha trials on 4 legs formed their gait within the first 2" in text[5]
+    assert "alpha fixed at 0.03 > 0 from t = 0" in text[5]
+    assert "never start in phase" in text[5]
+    # claim 6: none of the no-feedback trials ends in phase here (the fake trials trot)
+    assert "0/6 = 0 %" in text[6] and "not reproduced" in text[6]
+
+
+def test_explanations_follow_the_data():
+    text = " ".join(report.explain(*_rows_and(edge_case_results(zero=10)))[4])
+    assert "10 of 40 trials on 4 legs were locked from the amputation on" in text
+    none = " ".join(report.explain(*_rows_and(edge_case_results(zero=0)))[4])
+    assert "locked from the amputation on" not in none and "2.00 s" in none
+    # too few trials: the estimate passes, the interval does not
+    ds = fake_dataset(
+        baselines_study(trials=4), gait_class_end=lambda t: np.full(len(t), CLASS["in_phase"])
+    )
+    rows, res = _rows_and({4: {"baselines": ds}})
+    six = " ".join(report.explain(rows, res)[6])
+    assert part(rows, 6, "")["verdict"] == "partly"
+    assert "4/4 = 100 %" in six and "95 % interval reaches past the bar" in six
+
+
+def _rows_and(results):
+    return claims.evaluate(results), results
+
+
+def test_report_index_explains_every_verdict(tmp_path):
+    res = tmp_path / "res"
+    res.mkdir()
+    store.write_dataset(fake_dataset(intact_study()), res / "intact-legs4.nc")
+    report.build(res, tmp_path / "out")
+    index = (tmp_path / "out" / "report.md").read_text()
+    assert "### What the verdicts rest on" in index
+    for claim in range(1, 7):
+        assert f"\n{claim}. **" in index
+    assert "Intact trials in which a gait formed" in index and "40/40" in index
+    saved = json.loads((tmp_path / "out" / "claims.json").read_text())
+    assert all(r["explanation"] for r in saved if r["kind"] == "claim")
+
+
+def twenty_legged_results(save_series: int = 4):
+    def study(make, **kw):
+        return dataclasses.replace(make(**kw), robots=(20,), save_series=save_series)
+
+    return {
+        20: {
+            "intact": fake_dataset(study(intact_study, trials=8), 20),
+            "amputation": fake_dataset(study(amputation_study, trials=8), 20),
+            "baselines": fake_dataset(study(baselines_study, trials=2), 20),
+        }
+    }
+
+
+def test_no_legend_covers_the_data_of_a_20_legged_robot():
+    results = twenty_legged_results()
+    for name, (fn, _) in report.FIGURES.items():
+        fig = fn(results)
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        for ax in fig.axes:
+            legend = ax.get_legend()
+            if legend is not None and ax.get_visible():
+                assert len(legend.get_texts()) <= plots.LEGEND_MAX_LEGS, name
+                box, data = legend.get_window_extent(renderer), ax.get_window_extent(renderer)
+                assert not box.overlaps(data), f"{name}: a legend covers the data"
+        if name in ("alpha", "relative-phase"):  # per-leg lines: a colour bar says which leg
+            bars = [c for ax in fig.axes for c in ax.child_axes]
+            assert bars and all(b.get_ylabel().startswith("leg") for b in bars), name
+        plt.close(fig)
+
+
+def test_readapt_figure_draws_the_series_or_says_they_are_missing():
+    fig = report.readapt_figure(twenty_legged_results())
+    lock, pattern, alpha, strip = fig.axes[:4]
+    (median,) = [ln for ln in lock.lines if ln.get_label() == "weakest pair, median"]
+    y = median.get_ydata()
+    assert np.nanmax(y) - np.nanmin(y) > 0.5  # the fake legs lock at 2 s: not a flat line
+    assert "time since the amputation" in lock.get_xlabel()
+    assert pattern.lines and alpha.lines and strip.lines
+    assert "0 of 8 at 0 s" in strip.get_title()
+    plt.close(fig)
+    fig = report.readapt_figure(twenty_legged_results(save_series=0))
+    for ax in fig.axes[:3]:
+        assert not ax.lines and "no saved time series" in ax.texts[0].get_text()
+    assert fig.axes[3].lines  # the re-adaptation times need no series
+    plt.close(fig)
