@@ -41,7 +41,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from mjx_legs.analysis import claims, stats, summary
+from mjx_legs.analysis import claims, measures, stats, summary
 from mjx_legs.core import metrics
 from mjx_legs.presentation import plots
 from mjx_legs.study import store
@@ -358,8 +358,8 @@ def _robots_with_trials(results: Results) -> list[int]:
     return [
         n
         for n in sorted(results)
-        if claims.intact_trials(results[n])[0] is not None
-        or claims.amputation_trials(results[n])[0] is not None
+        if measures.intact_trials(results[n])[0] is not None
+        or measures.amputation_trials(results[n])[0] is not None
     ]
 
 
@@ -371,8 +371,8 @@ def alpha_distribution_figure(results: Results) -> plt.Figure:
         raise Skip("no intact or amputation results")
     fig, axes = _panels(robots)
     for ax, n in zip(axes, robots, strict=False):
-        intact, _ = claims.intact_trials(results[n])
-        amp, _ = claims.amputation_trials(results[n])
+        intact, _ = measures.intact_trials(results[n])
+        amp, _ = measures.amputation_trials(results[n])
         names = _leg_names(intact if intact is not None else amp)
         x = np.arange(len(names))
         if intact is not None:
@@ -401,8 +401,8 @@ def speed_figure(results: Results) -> plt.Figure:
         raise Skip("no intact or amputation results")
     fig, axes = _panels(robots)
     for ax, n in zip(axes, robots, strict=False):
-        intact, _ = claims.intact_trials(results[n])
-        amp, _ = claims.amputation_trials(results[n])
+        intact, _ = measures.intact_trials(results[n])
+        amp, _ = measures.amputation_trials(results[n])
         data, labels = [], []
         if intact is not None:
             ok = ~(intact.fell.values | intact.diverged.values)
@@ -445,7 +445,7 @@ def gait_time_figure(results: Results) -> plt.Figure:
     robots = [
         n
         for n in sorted(results)
-        if "baselines" in results[n] or claims.intact_trials(results[n])[0] is not None
+        if "baselines" in results[n] or measures.intact_trials(results[n])[0] is not None
     ]
     if not robots:
         raise Skip("no baselines or intact results")
@@ -454,15 +454,15 @@ def gait_time_figure(results: Results) -> plt.Figure:
         res = results[n]
         h = math.nan
         for mode in BASELINE_MODES:
-            ds = claims.baseline_trials(res, mode)
+            ds = measures.baseline_trials(res, mode)
             if ds is not None:
-                h = claims.horizon(ds)
+                h = summary.horizon(ds)
                 t = np.where(ds.fell.values | ds.diverged.values, np.inf, ds.gait_time.values)
                 _ecdf(ax, t, h, MODE_LABELS[mode])
         if "intact" in res:
-            ds, _ = claims.intact_trials(res)
+            ds, _ = measures.intact_trials(res)
             if ds is not None:
-                h = claims.horizon(ds)
+                h = summary.horizon(ds)
                 t = np.where(ds.fell.values | ds.diverged.values, np.inf, ds.gait_time.values)
                 _ecdf(ax, t, h, "intact study", color="k", ls="--")
         ax.axvline(claims.FEW_STEPS_S, color="0.5", ls=":", lw=1)
@@ -522,7 +522,7 @@ def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def around_amputation(ds: xr.Dataset | None) -> AroundAmputation | None:
-    """:class:`AroundAmputation` of the amputated trials of ``ds`` (claims.amputation_trials)
+    """:class:`AroundAmputation` of the amputated trials of ``ds`` (measures.amputation_trials)
     that have saved series and neither fell nor diverged; None if there are none."""
     if ds is None or "o" not in ds or ds.sizes.get("series", 0) == 0:
         return None
@@ -615,13 +615,13 @@ def readapt_figure(results: Results) -> plt.Figure:
     before) and their alpha (relative to before) evolve over time since the amputation, median
     and IQR over the amputated trials with saved series; and each trial's re-adaptation time
     by legs lost. Without saved series the three time panels say so."""
-    robots = [n for n in sorted(results) if claims.amputation_trials(results[n])[0] is not None]
+    robots = [n for n in sorted(results) if measures.amputation_trials(results[n])[0] is not None]
     if not robots:
         raise Skip("no amputation results")
     fig, axes = _grid(len(robots), 4)
     fig.set_size_inches(4.6 * 4, PANEL_H * len(robots))
     for r, n in enumerate(robots):
-        amp, _ = claims.amputation_trials(results[n])
+        amp, _ = measures.amputation_trials(results[n])
         row = axes[r]
         around = around_amputation(amp)
         xlabel = "time since the amputation [s]"
@@ -655,7 +655,7 @@ def readapt_figure(results: Results) -> plt.Figure:
                 ax.axvline(0.0, color="k", ls="--", lw=1)
                 ax.set_xlim(t[0], t[-1])
                 ax.set_xlabel(xlabel)
-        left = float(np.min(claims.horizon(amp) - amp.amputation_time.values))
+        left = float(np.min(summary.horizon(amp) - amp.amputation_time.values))
         raw = np.where(amp.fell.values | amp.diverged.values, np.inf, amp.readapt_time.values)
         _strip(row[3], raw, amp.n_amputated.values, left)
         zero, never = int(np.sum(raw == 0.0)), int(np.sum(~np.isfinite(raw)))
@@ -677,14 +677,14 @@ def gait_class_figure(results: Results) -> plt.Figure:
     for ax, n in zip(axes, robots, strict=False):
         res = results[n]
         bars = []
-        intact, _ = claims.intact_trials(res)
+        intact, _ = measures.intact_trials(res)
         if intact is not None and "intact" in res:
             bars.append(("intact", intact))
-        amp, _ = claims.amputation_trials(res)
+        amp, _ = measures.amputation_trials(res)
         if amp is not None:
             bars.append(("amputated", amp))
         for mode in BASELINE_MODES:
-            ds = claims.baseline_trials(res, mode)
+            ds = measures.baseline_trials(res, mode)
             if ds is not None:
                 bars.append((f"baseline: {MODE_LABELS[mode]}", ds))
         labels = [f"{name} ({ds.sizes['trial']})" for name, ds in bars]
@@ -699,7 +699,7 @@ def gait_class_figure(results: Results) -> plt.Figure:
         ax.set_xlabel("fraction of trials (gait class, last 3 s)")
         ax.set_ylabel("condition (trials)")
         ax.set_title(
-            f"{n} legs (expected: {' / '.join(claims.expected_gaits(n))})", fontsize="medium"
+            f"{n} legs (expected: {' / '.join(measures.expected_gaits(n))})", fontsize="medium"
         )
         _outside_legend(ax)
     return fig
@@ -752,7 +752,7 @@ def sensitivity_table(ds: xr.Dataset) -> list[dict]:
     observe ("never" counts as that time), alpha is the mean over legs of alpha_pre (the last
     3 s before an amputation, or of the trial) so amputated legs do not enter.
     """
-    h = claims.horizon(ds)
+    h = summary.horizon(ds)
     groups = list(dict.fromkeys(ds.group.values.tolist()))
     rows = []
     for g in groups:
@@ -1071,7 +1071,7 @@ def _explain_claim2(rows, results) -> list[str]:
     parts = _part_rows(rows, 2, "")
 
     def show(p):
-        want = " or ".join(claims.expected_gaits(p["robot"]))
+        want = " or ".join(measures.expected_gaits(p["robot"]))
         return f"{_count(p)} in {want}, {p['note'].replace('classes: ', 'classes ')}"
 
     text = _sentence(
@@ -1088,7 +1088,7 @@ def _explain_claim3(rows, results) -> list[str]:
     a, b = _part_rows(rows, 3, "a"), _part_rows(rows, 3, "b")
     medians = []
     for p in _measured(a):
-        ds, _ = claims.intact_trials(results.get(p["robot"], {}))
+        ds, _ = measures.intact_trials(results.get(p["robot"], {}))
         if ds is not None:
             ok = ~(ds.fell.values | ds.diverged.values)
             medians.append(f"{_median(ds.alpha_end.values[ok]):.3f} ({_legs(p['robot'])})")
@@ -1102,7 +1102,7 @@ def _explain_claim3(rows, results) -> list[str]:
         ),
         _sentence(
             b,
-            f"Median drift of alpha between the last two {claims.DRIFT_WINDOW_S:g} s windows "
+            f"Median drift of alpha between the last two {measures.DRIFT_WINDOW_S:g} s windows "
             "(saved series)",
             f"'converges' is < {claims.ALPHA_DRIFT_MAX:.0%}",
             lambda p: f"{100 * p['value']:.1f} % of {p['n']} series",
@@ -1187,7 +1187,7 @@ def _readapt_edge(n: int, ds: xr.Dataset) -> str:
             )
         bits.append(text + ".")
     if never.any():
-        left = float(np.min(claims.horizon(ds) - ds.amputation_time.values))
+        left = float(np.min(summary.horizon(ds) - ds.amputation_time.values))
         need = metrics.LOCK_CYCLES * metrics.CYCLE_S + metrics.HOLD_S
         bits.append(
             f"{int(never.sum())} of {total} on {_legs(n)} never locked again in the {left:g} s "
@@ -1221,7 +1221,7 @@ def _explain_claim4(rows, results) -> list[str]:
     )
     edges = []
     for row in _measured(p["c"]):
-        ds, _ = claims.amputation_trials(results.get(row["robot"], {}))
+        ds, _ = measures.amputation_trials(results.get(row["robot"], {}))
         if ds is not None:
             edges.append(_readapt_edge(row["robot"], ds))
     edges = [e for e in edges if e]
@@ -1258,7 +1258,8 @@ def _formed_at_once(ds: xr.Dataset) -> np.ndarray:
 
 
 def _fixed_edge(n: int, res) -> str:
-    fixed, adaptive = claims.baseline_trials(res, "fixed"), claims.baseline_trials(res, "adaptive")
+    fixed = measures.baseline_trials(res, "fixed")
+    adaptive = measures.baseline_trials(res, "adaptive")
     if fixed is None:
         return ""
     once = _formed_at_once(fixed)
@@ -1271,7 +1272,7 @@ def _fixed_edge(n: int, res) -> str:
     )
     if adaptive is not None:
         text += (
-            f", against a median {_median(claims.gait_times(adaptive)):.2f} s for adaptive alpha"
+            f", against a median {_median(measures.gait_times(adaptive)):.2f} s for adaptive alpha"
         )
     if alpha > 0:
         text += (
