@@ -18,10 +18,9 @@
 # studies (`<study>-legs<n>.nc`, see `mjx_legs/study/store.py`) from the directory in the
 # environment variable `MJX_LEGS_RESULTS` (default `results/quick`, what `bash run.sh`
 # writes), draws the figures of the reproduction report and computes the claims table of
-# the study's claims. Every figure and number comes from `mjx_legs.presentation.report` and
-# `mjx_legs.analysis.claims`, the
-# same code as `mjx-legs report RESULTS_DIR`; a figure whose study is missing is skipped with
-# the reason.
+# the study's claims. Every figure and number comes from `mjx_legs.presentation.figures`,
+# `mjx_legs.presentation.sensitivity_figures` and `mjx_legs.analysis.claims`, the same code as
+# `mjx-legs report RESULTS_DIR`; a figure whose study is missing is skipped with the reason.
 #
 # The notebook is kept as a plain-text twin, `notebooks/analysis.py` (jupytext "percent"
 # format); edit that file and regenerate the `.ipynb` with
@@ -34,7 +33,7 @@ import pathlib
 from IPython.display import Markdown, display
 
 from mjx_legs.analysis import claims
-from mjx_legs.presentation import report
+from mjx_legs.presentation import figures, report, sensitivity_figures
 
 # %matplotlib inline
 
@@ -68,21 +67,21 @@ display(Markdown("\n".join(report.markdown_table(meta, keys)) if meta else "no r
 # prediction error settles.
 
 # %%
-fig = report.draw("alpha", results)
+fig = figures.draw("alpha", results)
 
 # %% [markdown]
 # Stance (black) and swing (white) of every leg: intact at the end of a trial, and an
 # amputated trial around the amputation and at its end (disabled legs grey).
 
 # %%
-fig = report.draw("gait-diagram", results)
+fig = figures.draw("gait-diagram", results)
 
 # %% [markdown]
 # The phase of every leg relative to the first active one. From the in-phase start the lags
 # spread out until they lock into a pattern; after an amputation the remaining legs re-lock.
 
 # %%
-fig = report.draw("relative-phase", results)
+fig = figures.draw("relative-phase", results)
 
 # %% [markdown]
 # ## Distributions over trials
@@ -91,14 +90,14 @@ fig = report.draw("relative-phase", results)
 # remain after an amputation. Claim 3 asks for a narrow range per leg when intact.
 
 # %%
-fig = report.draw("alpha-distribution", results)
+fig = figures.draw("alpha-distribution", results)
 
 # %% [markdown]
 # Forward speed over the last 3 s: intact, the amputated trials just before the amputation,
 # and after it by the number of legs lost (dotted: the 2 cm/s walking threshold).
 
 # %%
-fig = report.draw("speed", results)
+fig = figures.draw("speed", results)
 
 # %% [markdown]
 # How quickly a gait forms: the fraction of trials whose legs have locked into a non-trivial
@@ -106,21 +105,21 @@ fig = report.draw("speed", results)
 # alpha, slow learner only, fast learner only, no feedback). The dotted line is 5 CPG cycles.
 
 # %%
-fig = report.draw("gait-time", results)
+fig = figures.draw("gait-time", results)
 
 # %% [markdown]
 # After an amputation: the fraction of trials whose remaining legs have formed a new gait by
 # time t after the amputation, by number of legs lost.
 
 # %%
-fig = report.draw("readapt", results)
+fig = figures.draw("readapt", results)
 
 # %% [markdown]
 # Which gait each condition ends in (nearest phase template over the last 3 s). Claim 2
 # expects trot on 4 legs, bipod on 6 and metachronal waves on 8 and 20.
 
 # %%
-fig = report.draw("gait-class", results)
+fig = figures.draw("gait-class", results)
 
 # %% [markdown]
 # ## Sensitivity
@@ -131,8 +130,8 @@ fig = report.draw("gait-class", results)
 
 # %%
 try:
-    figures = report.sensitivity_figures(results)  # shown at the end of the cell
-except report.Skip as e:
+    planes = sensitivity_figures.sensitivity_figures(results)  # shown at the end of the cell
+except figures.Skip as e:
     print(f"skipped sensitivity: {e}")
 
 # %% [markdown]

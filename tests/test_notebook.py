@@ -20,7 +20,7 @@ import nbformat
 import pytest
 
 from mjx_legs import cli
-from mjx_legs.presentation import report
+from mjx_legs.presentation import figures, report
 from mjx_legs.study import presets
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
@@ -125,7 +125,7 @@ def test_notebook_runs_on_the_small_study(small_results, monkeypatch):
     markdown = [o.data["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {})]
     assert any(m.startswith("# The study's claims") and "| 1a | 4 |" in m for m in markdown)
     images = [o for o in outputs if "image/png" in o.get("data", {})]
-    assert len(images) >= len(report.FIGURES) + 4  # + one per sensitivity plane
+    assert len(images) >= len(figures.FIGURES) + 4  # + one per sensitivity plane
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "skipped" not in text, text
 
@@ -133,7 +133,7 @@ def test_notebook_runs_on_the_small_study(small_results, monkeypatch):
 @pytest.mark.slow
 def test_report_command_on_the_small_study(small_results, tmp_path, capsys):
     assert cli.main(["report", str(small_results), "--out", str(tmp_path)]) == 0
-    for name in report.FIGURES:
+    for name in figures.FIGURES:
         assert (tmp_path / f"{name}.png").stat().st_size > 1000, name
     for plane in ("slow", "fast", "noise", "fixed"):
         assert (tmp_path / f"sensitivity-{plane}-legs4.png").exists(), plane

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from mjx_legs import cli
-from mjx_legs.analysis import claims
+from mjx_legs.analysis import claims, explain
+from mjx_legs.analysis.sensitivity import sensitivity_table
 from mjx_legs.core import metrics, robots
-from mjx_legs.presentation import plots, report
+from mjx_legs.presentation import figures, plots, report
 from mjx_legs.study import presets, store
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
@@ -400,7 +401,7 @@ def test_find_results_by_name_then_by_groups(tmp_path):
 
 def test_report_writes_figures_claims_and_index(tmp_path):
     written = report.build(write_results(tmp_path / "res"), tmp_path / "out")
-    for name in report.FIGURES:
+    for name in figures.FIGURES:
         assert (tmp_path / "out" / f"{name}.png").stat().st_size > 1000, name
     assert (tmp_path / "out" / "sensitivity-slow-legs4.png").exists()
     assert (tmp_path / "out" / "sensitivity-noise-legs4.png").exists()
@@ -445,7 +446,7 @@ def test_sensitivity_table_reads_planes_from_the_data():
     ds = fake_dataset(
         s, seconds=s.seconds, gait_time=lambda t: np.where(t.b_slow > 3e-4, 2.0, np.inf)
     )
-    rows = report.sensitivity_table(ds)
+    rows = sensitivity_table(ds)
     assert len(rows) == 12
     slow = [r for r in rows if r["plane"] == "slow"]
     assert all(r["axes"] == ("b_slow", "a_slow") for r in slow)
@@ -531,7 +532,7 @@ def edge_case_results(zero: int, trials: int = 40):
 def test_explanations_give_the_numbers_and_the_edge_cases():
     results = edge_case_results(zero=30)
     rows = claims.evaluate(results)
-    why = report.explain(rows, results)
+    why = explain.explain(rows, results)
     assert set(why) == set(range(1, 7)) and all(why.values())
     text = {c: " ".join(s) for c, s in why.items()}
     # claim 1: the counts and the median from the claims table
@@ -557,16 +558,16 @@ def test_explanations_give_the_numbers_and_the_edge_cases():
 
 
 def test_explanations_follow_the_data():
-    text = " ".join(report.explain(*_rows_and(edge_case_results(zero=10)))[4])
+    text = " ".join(explain.explain(*_rows_and(edge_case_results(zero=10)))[4])
     assert "10 of 40 trials on 4 legs were locked from the amputation on" in text
-    none = " ".join(report.explain(*_rows_and(edge_case_results(zero=0)))[4])
+    none = " ".join(explain.explain(*_rows_and(edge_case_results(zero=0)))[4])
     assert "locked from the amputation on" not in none and "2.00 s" in none
     # too few trials: the estimate passes, the interval does not
     ds = fake_dataset(
         baselines_study(trials=4), gait_class_end=lambda t: np.full(len(t), CLASS["in_phase"])
     )
     rows, res = _rows_and({4: {"baselines": ds}})
-    six = " ".join(report.explain(rows, res)[6])
+    six = " ".join(explain.explain(rows, res)[6])
     assert part(rows, 6, "")["verdict"] == "partly"
     assert "4/4 = 100 %" in six and "95 % interval reaches past the bar" in six
 
@@ -604,7 +605,7 @@ def twenty_legged_results(save_series: int = 4):
 
 def test_no_legend_covers_the_data_of_a_20_legged_robot():
     results = twenty_legged_results()
-    for name, (fn, _) in report.FIGURES.items():
+    for name, (fn, _) in figures.FIGURES.items():
         fig = fn(results)
         fig.canvas.draw()
         renderer = fig.canvas.get_renderer()
@@ -621,7 +622,7 @@ def test_no_legend_covers_the_data_of_a_20_legged_robot():
 
 
 def test_readapt_figure_draws_the_series_or_says_they_are_missing():
-    fig = report.readapt_figure(twenty_legged_results())
+    fig = figures.readapt_figure(twenty_legged_results())
     lock, pattern, alpha, strip = fig.axes[:4]
     (median,) = [ln for ln in lock.lines if ln.get_label() == "weakest pair, median"]
     y = median.get_ydata()
@@ -630,7 +631,7 @@ def test_readapt_figure_draws_the_series_or_says_they_are_missing():
     assert pattern.lines and alpha.lines and strip.lines
     assert "0 of 8 at 0 s" in strip.get_title()
     plt.close(fig)
-    fig = report.readapt_figure(twenty_legged_results(save_series=0))
+    fig = figures.readapt_figure(twenty_legged_results(save_series=0))
     for ax in fig.axes[:3]:
         assert not ax.lines and "no saved time series" in ax.texts[0].get_text()
     assert fig.axes[3].lines  # the re-adaptation times need no series
