@@ -7,27 +7,28 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_legs.core import robots
+from mjx_legs.core import bodies, mjcf, robots
 from mjx_legs.core.robots import STUDY_ROBOTS
+from mjx_legs.core.servo import hold, servo_command
 
 
 @pytest.mark.parametrize("body", robots.COMMITTED_BODIES)
 @pytest.mark.parametrize("n", STUDY_ROBOTS)
 def test_committed_model_matches_generator(n, body):
-    assert robots.model_path(n, body).read_text() == robots.generate_mjcf(n, body), (
+    assert robots.model_path(n, body).read_text() == mjcf.generate_mjcf(n, body), (
         f"{robots.model_path(n, body)} is stale: run `python -m mjx_legs.core.robots` to regenerate"
     )
 
 
 def test_body_variant_names():
-    assert robots.body_ingredients("as_written") == frozenset()
-    assert robots.body_ingredients("lab") == frozenset(robots.BODY_INGREDIENTS)
-    assert robots.body_ingredients("lab-servo-contact") == {"legs", "body_joint"}
-    assert robots.body_ingredients("as_written+servo") == {"servo"}
+    assert bodies.body_ingredients("as_written") == frozenset()
+    assert bodies.body_ingredients("lab") == frozenset(bodies.BODY_INGREDIENTS)
+    assert bodies.body_ingredients("lab-servo-contact") == {"legs", "body_joint"}
+    assert bodies.body_ingredients("as_written+servo") == {"servo"}
     # canonical names: one name per set of ingredients
     for name in ("as_written+legs+servo+contact", "lab-body_joint"):
-        assert robots.body_name(robots.body_ingredients(name)) == "lab-body_joint"
-    assert robots.body_name(set()) == "as_written" and robots.body_name({"servo"}) == (
+        assert bodies.body_name(bodies.body_ingredients(name)) == "lab-body_joint"
+    assert bodies.body_name(set()) == "as_written" and bodies.body_name({"servo"}) == (
         "as_written+servo"
     )
     for bad, match in (("labx", "must start with"), ("lab-wheels", "unknown body ingredient")):
@@ -37,7 +38,7 @@ def test_body_variant_names():
 
 def test_lab_body_follows_the_lab_code():
     """The lab's masses and servo (millipede.cpp): ~0.95 kg links, 0.2 kg feet, ~163 N m."""
-    lab = robots.LAB_BODY
+    lab = bodies.LAB_BODY
     for f in ("shoulder_mass", "coxa_mass", "femur_mass", "tibia_mass"):
         assert getattr(lab, f) == pytest.approx(0.95, abs=0.01), f
     assert lab.foot_mass == 0.2 and lab.servo == "velocity"
@@ -52,8 +53,8 @@ def test_lab_body_follows_the_lab_code():
 
 def test_soft_contact_calibration():
     """The lab body's foot solref gives the lab's ~2000 N/m contact on a standing robot."""
-    tc = robots.calibrate_foot_timeconst(4, "lab")
-    assert tc == pytest.approx(robots.LAB_BODY.foot_timeconst, rel=0.02)
+    tc = mjcf.calibrate_foot_timeconst(4, "lab")
+    assert tc == pytest.approx(bodies.LAB_BODY.foot_timeconst, rel=0.02)
 
 
 def test_servo_command_matches_rollout_servo_torque():
@@ -61,12 +62,12 @@ def test_servo_command_matches_rollout_servo_torque():
     lab's limits: commanded speed <= maxVel, torque <= power tanh(|e| + damp)."""
     from mjx_legs.core import rollout as ro
 
-    body = robots.LAB_BODY
+    body = bodies.LAB_BODY
     ranges = robots.load_robot(6, "lab").joint_ranges
     rng = np.random.default_rng(0)
     target, q = rng.uniform(-1, 1, (50, 3)), rng.uniform(-1, 1, (50, 3))
     qd = rng.normal(0, 5, (50, 3))
-    ref = robots.servo_command(body, ranges, target, q, qd)
+    ref = servo_command(body, ranges, target, q, qd)
     servo = ro.ServoParams.of(body)
     span = jnp.asarray(ranges[:, 1] - ranges[:, 0], jnp.float32)
     got = jax.vmap(ro.servo_torque, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
@@ -78,18 +79,18 @@ def test_servo_command_matches_rollout_servo_torque():
     )
     assert np.all(np.abs(net) <= limit + 1e-9)
     # small error, zero velocity: the servo asks for max_vel / 2 * error, within its limit
-    small = robots.servo_command(body, ranges, np.full(3, 0.01), np.zeros(3), np.zeros(3))
+    small = servo_command(body, ranges, np.full(3, 0.01), np.zeros(3), np.zeros(3))
     np.testing.assert_allclose(small, body.vel_gain * 0.5 * body.max_vel * 0.01, rtol=1e-9)
     # a position servo takes the target angle
-    aw = robots.AS_WRITTEN_BODY
-    np.testing.assert_array_equal(robots.servo_command(aw, ranges, target, q, qd), target)
+    aw = bodies.AS_WRITTEN_BODY
+    np.testing.assert_array_equal(servo_command(aw, ranges, target, q, qd), target)
 
 
 @pytest.mark.parametrize(
     "n, segments, pairs, nu", [(4, 2, 1, 12), (6, 3, 1, 18), (8, 4, 1, 24), (20, 5, 2, 60)]
 )
 def test_layouts_of_the_study(n, segments, pairs, nu):
-    lay = robots.layout(n)
+    lay = mjcf.layout(n)
     assert (lay.n_segments, lay.pairs_per_segment) == (segments, pairs)
     r = robots.load_robot(n)
     m = r.mj_model
@@ -149,7 +150,7 @@ def test_stands_stably_in_neutral_posture(n, body):
     d = mujoco.MjData(m)
     d.qpos[:] = r.stand_qpos
     z0 = d.qpos[2]
-    robots.hold(m, d, r, robots.neutral_joint_angles(), 3.0)
+    hold(m, d, r, mjcf.neutral_joint_angles(), 3.0)
     load = d.sensordata[r.touch_adr] / r.weight_per_leg
     assert abs(d.qpos[2] - z0) < 0.01, "the body sank or rose while standing"
     assert d.xmat[r.root_body][8] > 0.999, "the body tilted while standing"
@@ -169,8 +170,8 @@ def _mjx_vs_c(n, steps=100):
     for leg, (a_tc, a_ctr, a_fti) in enumerate(r.leg_actuators):
         w = 2 * np.pi * 1.4 * t + ph[leg]
         cmd[:, a_tc] = 0.6 * np.sin(w)
-        cmd[:, a_ctr] = robots.NEUTRAL_CTR + 0.4 * np.maximum(np.cos(w), 0)
-        cmd[:, a_fti] = robots.NEUTRAL_FTI + 0.3 * np.maximum(np.cos(w), 0)
+        cmd[:, a_ctr] = mjcf.NEUTRAL_CTR + 0.4 * np.maximum(np.cos(w), 0)
+        cmd[:, a_fti] = mjcf.NEUTRAL_FTI + 0.3 * np.maximum(np.cos(w), 0)
 
     d = mujoco.MjData(m)
     d.qpos[:] = r.stand_qpos

@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_legs.core import bodies, metrics, robots
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import metrics, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core import sensing as sn
 from mjx_legs.core.trial import make_trial
@@ -25,7 +25,7 @@ T_AMP = 15.0
 @pytest.fixture(scope="module")
 def robot():
     """The default body and the as-written one, as variants of one program."""
-    return robots.load_set(N_LEGS, (robots.DEFAULT_BODY, "as_written"))
+    return robots.load_set(N_LEGS, (bodies.DEFAULT_BODY, "as_written"))
 
 
 def _params(robot):

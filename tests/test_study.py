@@ -15,7 +15,7 @@ import xarray as xr
 
 from mjx_legs import cli
 from mjx_legs.analysis import summary
-from mjx_legs.core import robots
+from mjx_legs.core import bodies
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, patterns, presets, provenance, store
@@ -585,9 +585,9 @@ def test_model_names_expand_to_body_and_sensing():
         ),
     )
     t = tb.expand(st.validate(s), 4)
-    assert list(t.body) == [robots.DEFAULT_BODY] * 2 + ["as_written"] * 2
+    assert list(t.body) == [bodies.DEFAULT_BODY] * 2 + ["as_written"] * 2
     assert list(t.sensing) == ["lab", "lab", "as_written", "lab"]
-    assert t.bodies == (robots.DEFAULT_BODY, "as_written")
+    assert t.bodies == (bodies.DEFAULT_BODY, "as_written")
     p = t.params(np.array([1, 3]))
     np.testing.assert_array_equal(p.body, [0.0, 1.0])
     np.testing.assert_array_equal(p.sensing.per_weight, [0.0, 0.0])  # both rows: lab sensing

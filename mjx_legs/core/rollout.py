@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from mjx_legs.core import bodies
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import robots as rb
 from mjx_legs.core import sensing as sn
@@ -158,9 +159,9 @@ class TrialParams:
 
 # --- Named models: a body variant and a sensing map -----------------------------------------
 
-MODEL_INGREDIENTS = ("sensing", *rb.BODY_INGREDIENTS)
-# The default model: the default body (mjx_legs.core.robots.DEFAULT_BODY) with the lab's sensing.
-DEFAULT_MODEL = rb.DEFAULT_BODY
+MODEL_INGREDIENTS = ("sensing", *bodies.BODY_INGREDIENTS)
+# The default model: the default body (mjx_legs.core.bodies.DEFAULT_BODY) with the lab's sensing.
+DEFAULT_MODEL = bodies.DEFAULT_BODY
 
 
 def parse_model(name: str) -> tuple[str, str]:
@@ -170,9 +171,9 @@ def parse_model(name: str) -> tuple[str, str]:
     terms over MODEL_INGREDIENTS ("sensing" and the body ingredients), e.g. "lab-servo" or
     "as_written+sensing". Raises ``ValueError`` naming what is wrong.
     """
-    on = rb.parse_ingredients(name, MODEL_INGREDIENTS, "model")
+    on = bodies.parse_ingredients(name, MODEL_INGREDIENTS, "model")
     sensing = "lab" if "sensing" in on else "as_written"
-    return rb.body_name(on - {"sensing"}), sensing
+    return bodies.body_name(on - {"sensing"}), sensing
 
 
 def default_params(robot: Robot | RobotSet, **overrides) -> TrialParams:
@@ -189,7 +190,7 @@ def default_params(robot: Robot | RobotSet, **overrides) -> TrialParams:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ServoParams:
-    """One body variant's servo numbers (see :class:`mjx_legs.core.robots.Body`), float32.
+    """One body variant's servo numbers (see :class:`mjx_legs.core.bodies.Body`), float32.
 
     velocity: 1 for the lab's velocity servo, 0 for a MuJoCo position servo.
     max_vel [rad/s], power [N m], vel_gain [N m s/rad]: (); damp: (3,) per joint TC, CTr, FTi.
@@ -202,7 +203,7 @@ class ServoParams:
     damp: jax.Array
 
     @classmethod
-    def of(cls, body: rb.Body) -> ServoParams:
+    def of(cls, body: bodies.Body) -> ServoParams:
         f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
         return cls(
             velocity=f32(body.servo == "velocity"),

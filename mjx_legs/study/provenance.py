@@ -42,6 +42,9 @@ if TYPE_CHECKING:
 # and the study modules that turn a study into trial parameters (its defaults, the amputation
 # patterns and their random draws, the table of trials).
 RESULT_MODULES = (
+    "core.bodies",
+    "core.mjcf",
+    "core.servo",
     "core.robots",
     "core.controller",
     "core.sensing",
