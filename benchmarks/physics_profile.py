@@ -42,7 +42,8 @@ from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smooth, solver, support
 
 from benchmarks import cpu_peer
-from benchmarks.bench import _ints, environment, time_calls
+from benchmarks.bench import _ints
+from benchmarks.harness import environment, time_calls
 from mjx_legs.core import rollout as rl
 from mjx_legs.study import provenance
 

@@ -2,7 +2,7 @@
 
 CI-sized: the 4-legged robot, batch 1 and 2, 10 controller ticks. The two compiled programs
 (batch 1 and 2) are compiled once by the smoke run and reused by the agreement tests
-(``bench.compile_rollout`` is cached per process). Nothing here checks speed.
+(``harness.compile_rollout`` is cached per process). Nothing here checks speed.
 """
 
 import contextlib
@@ -14,12 +14,12 @@ import jax
 import numpy as np
 import pytest
 
-from benchmarks import bench, cpu_peer, physics_profile
+from benchmarks import bench, cpu_peer, harness, peer_compare, physics_profile, variants
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import rollout as rl
 
 LEGS = 4
-# 10 ticks: round(0.37 s x 27 Hz) = 10 = bench.CHECK_TICKS, so the smoke run's batch-1
+# 10 ticks: round(0.37 s x 27 Hz) = 10 = peer_compare.CHECK_TICKS, so the smoke run's batch-1
 # program is the one the agreement check needs.
 SECONDS = 0.37
 SETTINGS = rl.Settings(seconds=SECONDS)
@@ -47,7 +47,7 @@ def smoke(tmp_path_factory):
 
 def test_settings_match_the_smoke_run():
     assert bench.settings_of(bench.parse_args(["--seconds", str(SECONDS)])) == SETTINGS
-    assert SETTINGS.n_ticks == bench.CHECK_TICKS
+    assert SETTINGS.n_ticks == peer_compare.CHECK_TICKS
 
 
 def test_harness_runs_end_to_end(smoke):
@@ -100,9 +100,9 @@ def test_harness_runs_end_to_end(smoke):
 def test_unrolled_substeps_compute_the_same_trial(smoke):
     """Settings.unroll changes the loop structure, not the arithmetic."""
     robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
-    args = bench.call_args(robot, 2)
-    base = bench.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
-    unrolled = bench.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
+    args = harness.call_args(robot, 2)
+    base = harness.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
+    unrolled = harness.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
     for name in ("pos", "o", "load", "alpha"):
         np.testing.assert_allclose(
             getattr(unrolled, name), getattr(base, name), atol=1e-5, err_msg=name
@@ -110,10 +110,10 @@ def test_unrolled_substeps_compute_the_same_trial(smoke):
 
 
 def test_parse_variant():
-    v = bench.parse_variant("fast:substeps=4,solver_iterations=2,matmul_precision=highest")
+    v = variants.parse_variant("fast:substeps=4,solver_iterations=2,matmul_precision=highest")
     assert v.name == "fast" and v.precision == "highest" and v.stage == "closed-loop"
     assert v.apply(SETTINGS) == dataclasses.replace(SETTINGS, substeps=4, solver_iterations=2)
-    v = bench.parse_variant("nd:deterministic=off,xla_gpu_autotune_level=0,stage=physics")
+    v = variants.parse_variant("nd:deterministic=off,xla_gpu_autotune_level=0,stage=physics")
     assert v.options == (("xla_gpu_deterministic_ops", False), ("xla_gpu_autotune_level", 0))
     assert v.stage == "physics" and v.apply(SETTINGS) == SETTINGS
     for bad, says in (
@@ -123,7 +123,7 @@ def test_parse_variant():
         ("x:stage=gpu", "stage 'gpu'"),
     ):
         with pytest.raises(ValueError, match=says):
-            bench.parse_variant(bad)
+            variants.parse_variant(bad)
     assert bench.variant_plan("6=64,20=8", {6: [1, 2], 20: [1], 4: [1]}) == {6: 64, 20: 8}
     assert bench.variant_plan(None, {6: [1, 32], 20: [1, 4]}) == {6: 32, 20: 4}
 
@@ -141,30 +141,32 @@ def test_peer_agrees_with_mjx(mode, smoke):
 
     10 ticks (80 physics steps): long enough that the fixed-alpha run feeds every foot load
     into the CPG and the body moves, short enough that float32 round-off has not yet been
-    amplified by a contact event into a different trajectory. See bench.AGREEMENT_ATOL for the
-    measured deviations and why the bounds are what they are.
+    amplified by a contact event into a different trajectory. See peer_compare.AGREEMENT_ATOL for
+    the measured deviations and why the bounds are what they are.
     """
-    rows = {r["mode"]: r for r in bench.agreement(LEGS, SETTINGS)}
+    rows = {r["mode"]: r for r in peer_compare.agreement(LEGS, SETTINGS)}
     r = rows[mode]
-    assert r["ticks"] == bench.CHECK_TICKS
-    for name, tol in bench.AGREEMENT_ATOL.items():
+    assert r["ticks"] == peer_compare.CHECK_TICKS
+    for name, tol in peer_compare.AGREEMENT_ATOL.items():
         assert r[f"{name}_dev"] <= tol, f"{mode}: max |mjx - peer| of {name} = {r[name + '_dev']}"
-    assert r["agree_ticks"] == bench.CHECK_TICKS
+    assert r["agree_ticks"] == peer_compare.CHECK_TICKS
 
 
 def test_agreement_check_can_fail():
     """A 10 % different feedback strength in the peer is caught: the bounds are not vacuous."""
     robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
-    c = bench.compile_rollout(LEGS, SETTINGS, 1)
+    c = harness.compile_rollout(LEGS, SETTINGS, 1)
     params = cpu_peer.peer_params(
-        robot, noise_std=0.0, controller=ctl.mode_params("fixed", alpha_fixed=bench.CHECK_ALPHA)
+        robot,
+        noise_std=0.0,
+        controller=ctl.mode_params("fixed", alpha_fixed=peer_compare.CHECK_ALPHA),
     )
     wrong = dataclasses.replace(
-        params, controller=ctl.mode_params("fixed", alpha_fixed=0.9 * bench.CHECK_ALPHA)
+        params, controller=ctl.mode_params("fixed", alpha_fixed=0.9 * peer_compare.CHECK_ALPHA)
     )
-    mjx_o = np.asarray(c.fn(bench.batched(params, 1), bench.trial_keys(1)).o)[0]
+    mjx_o = np.asarray(c.fn(harness.batched(params, 1), harness.trial_keys(1)).o)[0]
     peer_o = cpu_peer.run_peer(robot, SETTINGS, wrong, [0]).record.o[0]
-    assert np.abs(mjx_o - peer_o).max() > 100 * bench.AGREEMENT_ATOL["o"]
+    assert np.abs(mjx_o - peer_o).max() > 100 * peer_compare.AGREEMENT_ATOL["o"]
 
 
 def test_peer_does_not_depend_on_threads():
@@ -241,11 +243,11 @@ def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 1 GiB")
         raise AssertionError("only the out-of-memory path is exercised here")
 
-    monkeypatch.setattr(bench, "compile_rollout", fake_compile)
-    row = bench.bench_mjx(LEGS, SETTINGS, 4, 0.0)
+    monkeypatch.setattr(harness, "compile_rollout", fake_compile)
+    row = harness.bench_mjx(LEGS, SETTINGS, 4, 0.0)
     assert row["status"] == "oom" and "RESOURCE_EXHAUSTED" in row["error"]
     with pytest.raises(AssertionError):  # any other error propagates
-        bench.bench_mjx(LEGS, SETTINGS, 2, 0.0)
+        harness.bench_mjx(LEGS, SETTINGS, 2, 0.0)
 
     tried = []
 
@@ -262,7 +264,7 @@ def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
             compile_s=0.0,
         )
 
-    monkeypatch.setattr(bench, "bench_mjx", fake_bench)
+    monkeypatch.setattr(harness, "bench_mjx", fake_bench)
     argv = f"--robots {LEGS} --max-batch 64 --seconds {SECONDS} --out {tmp_path / 'b.json'}"
     with contextlib.redirect_stdout(io.StringIO()):
         bench.run_benchmark(bench.parse_args(argv.split()))
