@@ -61,9 +61,9 @@ from mjx_legs.core import rollout as rl
 # one call long enough to time (2 s = 54 ticks = 432 physics steps at the default substeps).
 DEFAULT_SECONDS = 2.0
 # Without --batches, batch sizes grow by --batch-factor from 1 up to --max-batch or the first
-# out-of-memory error. Default ceilings: on GPU, MJX_NOTES.md measured 6-leg throughput still
-# rising at batch 8192, so the sweep goes one doubling further; on CPU throughput levels off by
-# batch 32-128 (MJX_NOTES.md) and larger batches only take longer.
+# out-of-memory error. Default ceilings: on GPU, one doubling past the largest batch at which
+# throughput was still seen rising; on CPU, past the batches where throughput levels off, since
+# larger ones only take longer (BENCHMARKS.md, "Figures formerly in the code").
 DEFAULT_MAX_BATCH = {"gpu": 16384, "cpu": 64}
 
 

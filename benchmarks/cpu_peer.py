@@ -50,10 +50,10 @@ from mjx_legs.core import sensing as sn
 from mjx_legs.core.robots import Robot
 from mjx_legs.core.robots import load_robot as _load_robot
 
-# The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), its
-# fastest, whatever the MJX settings say: on the 2-core CPU the 20-legged model stepped at
-# 9.9-13.6 K steps/s with auto against 9.1-9.3 K dense (mj_step, 4000 steps, two runs each).
-# The layout changes round-off only, so the trajectories still agree (BENCHMARKS.md).
+# The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), whatever
+# the MJX settings say: for the C engine it is the faster layout of the 20-legged model
+# (BENCHMARKS.md, "Figures formerly in the code"). The layout changes round-off only, so the
+# trajectories still agree (BENCHMARKS.md).
 PEER_JACOBIAN = "auto"
 
 # The peer implements the as-written model (position servos; one load signal, clip(force /

@@ -41,14 +41,12 @@ CHECK_TICKS = 10
 # Feedback strength of the second agreement run (fixed alpha): adaptive alpha is ~1e-2 during
 # the first ticks, so only a strong fixed alpha makes the foot loads steer the CPG from tick 1.
 CHECK_ALPHA = 1.0
-# Max |MJX - peer| allowed over CHECK_TICKS (tests/test_benchmarks.py). Measured on the
-# 4-legged robot (2-core CPU, jax 0.11.2; the largest over the models of commits 06776bf and
-# 3d3ca5c): pos 9e-8 m, o 3e-7, load 1.1e-5, alpha 6e-8; with
-# MJX in float64 the two agree to 1e-15, so what is left is float32 round-off. The bounds
-# are ~100x the measured values and still far below what a real mismatch gives: over the
-# first 10 ticks the CPG output moves 0.02-0.36 per tick and the root 8-13 mm per tick
-# (measured, 4 legs), so an off-by-one tick or a wrong sign is 100-1000x over the bound; alpha
-# moves by about Bf e = 5e-3 e per tick.
+# Max |MJX - peer| allowed over CHECK_TICKS (tests/test_benchmarks.py), per record field: about
+# 100 times the largest deviation measured on the 4-legged robot, which is float32 round-off
+# (MJX in float64 agrees with the peer to double precision), and far below what a real mismatch
+# gives: an off-by-one tick or a wrong sign moves the CPG output, the root and alpha by much
+# more than the bound within one tick (the measured deviations and per-tick motions:
+# BENCHMARKS.md, "Agreement of MJX and the C-engine peer").
 AGREEMENT_ATOL = {"pos": 1e-5, "o": 1e-4, "load": 1e-3, "alpha": 1e-5}
 COMPARED = tuple(AGREEMENT_ATOL)
 

@@ -4,8 +4,9 @@
         --out results/bench/physics_profile.json
 
 The closed loop's cost is almost all physics (BENCHMARKS.md, the physics-stage row), and the
-20-legged robot's step costs 3.5x (2-core CPU) to 11x (H200) the 6-legged one's. This script
-says which part of the step that is, and which part of the compile time.
+20-legged robot's step costs several times the 6-legged one's, more on the GPU than on CPU
+(BENCHMARKS.md, the physics step by stage). This script says which part of the step that is,
+and which part of the compile time.
 
 For each robot and Jacobian mode (``Settings.jacobian``: MJX's ``auto`` picks sparse mass-matrix
 code from nv >= 60, so the 20-legged robot runs sparse unless told otherwise):

@@ -52,8 +52,7 @@ OPEN_LOOP_AMPLITUDE = 0.3
 OPEN_LOOP_HZ = 1.4
 # [rad] std of the random initial joint offsets of the "physics" stage (the study's joint
 # jitter). The trials must differ: a vmapped computation that does not depend on the batched
-# input is not batched at all, and identical trials timed batch 1 instead of batch B (the
-# first version of this stage did that and "ran" 8x faster than the closed loop on CPU).
+# input is not batched at all, and identical trials would time batch 1 instead of batch B.
 OPEN_LOOP_JITTER = 0.02
 SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(rl.Settings))
 

@@ -247,8 +247,8 @@ def lock_flags(
 
     Same windowed means as ``windowed_phase_coherence`` (sum over the trailing window, divided
     by ``window``), but one record at a time in a ``lax.scan`` that keeps only the last
-    ``window`` pair products: memory O(window L^2) per trial instead of O(T L^2) (for 20 legs x
-    30 s, 0.1 MB instead of 2.6 MB per (T, L, L) array, several of which were live at once).
+    ``window`` pair products: memory O(window L^2) per trial instead of O(T L^2) for each of
+    the (T, L, L) arrays a whole-series computation keeps live.
     """
     z = _unit_phasors(theta, valid)  # (T, L)
     n_legs = z.shape[1]

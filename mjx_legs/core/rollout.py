@@ -78,9 +78,9 @@ class Settings:
     jacobian: "auto", "dense" or "sparse": MuJoCo's ``opt.jacobian``, which MJX reads as the
       mass-matrix layout (auto: sparse from nv >= 60, i.e. the 20-legged robot, else dense).
       Changes speed and round-off, not the equations. Default "dense": every robot here has
-      nv <= 74, and on an H200 the dense 20-legged closed loop ran 3.0x as fast as auto's
-      sparse one and compiled in 0.54x the time (BENCHMARKS.md); on the 2-core CPU its step
-      is 6 % slower. The smaller robots are dense under auto too.
+      nv <= 74, small enough for dense code, which runs the 20-legged closed loop faster on
+      the GPU and compiles it sooner than auto's sparse code, at a small cost on CPU
+      (BENCHMARKS.md, the dense mass matrix). The smaller robots are dense under auto too.
     """
 
     seconds: float = 30.0

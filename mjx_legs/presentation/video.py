@@ -207,8 +207,8 @@ def render_model(robot: Robot, width: int, height: int) -> mujoco.MjModel:
     floor.rgba = [1.0, 1.0, 1.0, 1.0]
     spec.visual.global_.offwidth = max(width, spec.visual.global_.offwidth)
     spec.visual.global_.offheight = max(height, spec.visual.global_.offheight)
-    # Half MuJoCo's default shadow map: halves the time of a software (llvmpipe) render at
-    # 640 x 480 with no visible loss.
+    # Half MuJoCo's default shadow map: a software (llvmpipe) render spends much of its time
+    # on the shadow map, and at video sizes the smaller map loses nothing visible.
     spec.visual.quality.shadowsize = 2048
     return spec.compile()
 
