@@ -102,7 +102,7 @@ class Part:
     """One part of a claim: what is measured, and on which side of a threshold the claim needs
     it.
 
-    claim, letter: "4", "c" is part 4c ("" for a claim of one part; a digit after the letter,
+    claim, letter: 4, "c" is part 4c (letter "" for a claim of one part; a digit after the letter,
     5c1 and 5c2, marks alternative readings of one phrase). phrase: the study's words the part
     reads. measure: what is measured, the table's description ("{gaits}": the robot's expected
     gaits, :func:`mjx_legs.analysis.measures.expected_gaits`). side, threshold: the claim holds
