@@ -108,8 +108,10 @@ fig = figures.draw("speed", results)
 fig = figures.draw("gait-time", results)
 
 # %% [markdown]
-# After an amputation: the fraction of trials whose remaining legs have formed a new gait by
-# time t after the amputation, by number of legs lost.
+# Around the amputation, for the amputated trials with saved series (median and interquartile
+# band): the remaining legs' weakest pairwise locking index and the fraction the locking rule
+# counts as locked, how far their relative phases moved from the 3 s before, their alpha
+# relative to before, and each trial's re-adaptation time by number of legs lost.
 
 # %%
 fig = figures.draw("readapt", results)
