@@ -19,85 +19,85 @@ import time
 from collections.abc import Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjx_legs.analysis import summary
-from mjx_legs.core import metrics
-from mjx_legs.core import rollout as ro
-from mjx_legs.core.trial import make_trial
+from mjx_legs.core import metrics, robots
 from mjx_legs.presentation import plots, report, video
-from mjx_legs.study import options, presets, provenance
+from mjx_legs.study import compile as cp
+from mjx_legs.study import options, presets
+from mjx_legs.study import plan as pl
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 # --- mjx-legs walk ----------------------------------------------------------------------------
+
+WALK = presets.trial_study_base("walk")
 
 
 def _add_walk(sub):
     p = sub.add_parser(
         "walk",
-        help="run one or a few closed-loop trials on one robot; print a summary, write a figure",
-        description="Trial i runs with the JAX key of trial i of a study with seed --seed: "
-        "`mjx-legs walk --seed S` runs with the key of trial 0 of a study with seed S.",
+        help="run a few closed-loop trials on each robot given; print a summary, write a figure",
+        description="Trial i is trial i of a one-group study with the options given (the same "
+        "schema and expansion as every study): its parameters and its JAX key "
+        "fold_in(key(seed), i). It runs through the study program, padded to the engine's tile.",
     )
-    options.add_trial_arguments(p)
-    p.add_argument("--trials", type=options.positive_int("--trials"), default=1)
+    options.add_trial_arguments(p, WALK)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/walk"))
     p.set_defaults(func=walk)
 
 
 def walk(args) -> int:
-    """``mjx-legs walk``: ``--trials`` trials of one robot; trial i has the key of trial i of a
-    study with seed ``--seed`` (provenance.trial_keys)."""
-    robot = options.trial_robot(args)
-    params = options.trial_params(args, robot)  # every check happens before jax compiles anything
-
-    settings = ro.Settings(seconds=args.seconds)
-    trial = make_trial(robot, settings)
-    times = settings.record_times()
-
-    batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (args.trials,) + x.shape), params)
-    keys = provenance.trial_keys(args.seed, np.arange(args.trials))
-    t0 = time.perf_counter()
-    compiled = jax.jit(jax.vmap(trial)).lower(batch, keys).compile()
-    t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    met, rec = jax.block_until_ready(compiled(batch, keys))
-    t_run = time.perf_counter() - t0
-    steps = args.trials * settings.n_ticks * settings.substeps
-    rec = jax.tree.map(np.asarray, rec)
-    met = jax.tree.map(np.asarray, met)
-
-    names = robot.leg_names
-    amp_t = args.at if params.disabled.any() else None
-    print(
-        f"{robot.n_legs}-legged robot, model {args.model or ro.DEFAULT_MODEL}, "
-        f"{args.trials} trial(s) x {args.seconds:g} s, learner {args.learner}; "
-        f"compile {t_compile:.1f} s, run {t_run:.1f} s "
-        f"({steps / t_run:,.0f} physics steps/s on {jax.devices()[0].device_kind})"
-    )
-    summaries = []
-    for i in range(args.trials):
-        m = {k: v[i] for k, v in met.items()}
-        summaries.append(_summary(m, names, amp_t))
-        print(f"\ntrial {i} (seed {args.seed}, key {i}):\n" + summaries[-1]["text"])
-
+    """``mjx-legs walk``: the trials of the one-group study of the options
+    (options.trial_study) on each of its robots, run by the study program (compile.program)."""
+    study = options.trial_study(args)  # every check happens before jax compiles anything
+    settings = study.settings()
+    devices = jax.local_devices()[:1]
     args.out.mkdir(parents=True, exist_ok=True)
-    fig = plots.trial_figure(
-        times,
-        {k: getattr(rec, k)[0] for k in ("alpha", "contact", "active", "o")},
-        names,
-        amp_t,
-        title=f"{robot.n_legs} legs, trial 0, learner {args.learner}",
-    )
-    png = args.out / f"walk-{robot.n_legs}legs.png"
-    fig.savefig(png, dpi=120)
-    (args.out / f"walk-{robot.n_legs}legs.json").write_text(
-        json.dumps([{k: v for k, v in s.items() if k != "text"} for s in summaries], indent=1)
-    )
-    print(f"\nwrote {png}")
+    g = study.groups[0]
+    for n in study.robots:
+        table = tb.expand(study, n)
+        robot = robots.load_set(n, table.bodies)
+        plan = pl.make_plan(robot, settings, len(table), devices)
+        t0 = time.perf_counter()
+        exe = cp.compile_program(robot, settings, table, plan.tile, devices, "device")
+        t_compile = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = cp.run_trials(exe, table, table.trial, plan, devices, series=table.trial)
+        t_run = time.perf_counter() - t0
+        steps = len(table) * settings.n_ticks * settings.substeps
+        names = robot.leg_names
+        print(
+            f"{n}-legged robot, model {g.model}, {len(table)} trial(s) x {study.seconds:g} s, "
+            f"mode {g.mode}; compile {t_compile:.1f} s, run {t_run:.1f} s "
+            f"({steps / t_run:,.0f} physics steps/s on {devices[0].device_kind})"
+        )
+        summaries = []
+        for i in range(len(table)):
+            m = {k[2:]: v[i] for k, v in out.items() if k.startswith("m.")}
+            summaries.append(_summary(m, names, _amputation_time(table, i)))
+            print(f"\ntrial {i} (seed {study.seed}, key {i}):\n" + summaries[-1]["text"])
+        fig = plots.trial_figure(
+            settings.record_times(),
+            {k: out[f"s.{k}"][0] for k in ("alpha", "contact", "active", "o")},
+            names,
+            _amputation_time(table, 0),
+            title=f"{n} legs, trial 0, mode {g.mode}",
+        )
+        png = args.out / f"walk-{n}legs.png"
+        fig.savefig(png, dpi=120)
+        (args.out / f"walk-{n}legs.json").write_text(
+            json.dumps([{k: v for k, v in s.items() if k != "text"} for s in summaries], indent=1)
+        )
+        print(f"\nwrote {png}")
     return 0
+
+
+def _amputation_time(table: tb.TrialTable, i: int) -> float | None:
+    """[s] trial i's amputation time, None when it disables no leg."""
+    return float(table.amputation_time[i]) if table.n_amputated[i] > 0 else None
 
 
 def _summary(m: dict, names, amputation_time) -> dict:
@@ -168,10 +168,19 @@ def sweep_main(kind: str, argv: Sequence[str] | None = None) -> int:
     return run_sweep(kind, args, parser)
 
 
-def run_sweep(kind: str, args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    """Run a parsed sweep (also used by ``mjx-legs study``); prints the summary table."""
+def run_sweep(
+    kind: str,
+    args: argparse.Namespace,
+    parser: argparse.ArgumentParser,
+    study: st.Study | None = None,
+) -> int:
+    """Run a parsed sweep (also used by ``mjx-legs study``); prints the summary table.
+
+    study: the validated study to run (default: the one of the options, options.from_args);
+    ``args`` gives the run options (--out, --chunk-size, --tile, --no-progress, --intact, ...).
+    """
     try:
-        study = options.from_args(kind, args)
+        study = study if study is not None else options.from_args(kind, args)
         opts = dict(chunk_size=args.chunk_size, tile=args.tile, progress=not args.no_progress)
         if kind == "baselines" and st.unresolved(study):
             alpha = runner.fixed_alpha_reference(

@@ -33,24 +33,29 @@ from mjx_legs.study import spec as st
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sweeps/fidelity.py", description=__doc__.split("\n")[0])
     ap.add_argument("--preset", choices=tuple(fidelity.PRESETS), default="quick")
-    ap.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
-    ap.add_argument("--trials", type=int, help="trials per cell (default: the preset's)")
-    ap.add_argument("--seconds", type=float, help="simulated time per trial [s]")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/fidelity"))
     ap.add_argument("--no-deterministic", action="store_true", help="GPU: faster kernels")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument(
         "--table-only", action="store_true", help="run nothing: tabulate the results in --out"
     )
+    options.add_parameters(
+        ap,
+        only=PARAMETERS,
+        description="Each sets its field in every cell (default: the preset's).",
+    )
     return ap.parse_args(argv)
+
+
+# The study parameters this sweep sets in every cell (options generated from the schema).
+PARAMETERS = ("robots", "trials", "seconds", "seed")
 
 
 def build(args: argparse.Namespace) -> list[st.Study]:
     """The validated studies of ``args`` (errors before anything compiles)."""
-    legs = options.parse_robots(args.robots) if args.robots else None
-    if args.trials is not None and args.trials < 1:
-        raise st.StudyError(f"--trials = {args.trials}: a whole number >= 1")
-    return fidelity.studies(args.preset, robots=legs, trials=args.trials, seconds=args.seconds)
+    return [
+        st.validate(options.apply(s, args), "command line") for s in fidelity.studies(args.preset)
+    ]
 
 
 def main(argv=None) -> int:

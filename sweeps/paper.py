@@ -41,6 +41,9 @@ from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
+# The study parameters this driver sets in every kind (options generated from the schema).
+PARAMETERS = ("robots", "seconds", "save_series")
+
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sweeps/paper.py", description=__doc__.split("\n")[0])
@@ -48,10 +51,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--kinds", default=",".join(presets.KINDS), help="comma-separated, in this order"
     )
-    ap.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
-    ap.add_argument("--seconds", type=float, help="simulated time per trial [s] (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
-    ap.add_argument("--save-series", type=int, help="series for the first N trials per group")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper"))
     ap.add_argument("--separate", action="store_true", help="run each kind alone (more calls)")
     ap.add_argument(
@@ -61,6 +61,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         "to run; such a run is never resumed",
     )
     ap.add_argument("--no-progress", action="store_true")
+    options.add_parameters(
+        ap, only=PARAMETERS, description="Each sets its field in every kind's preset study."
+    )
     return ap.parse_args(argv)
 
 
@@ -78,13 +81,11 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
         raise st.StudyError("--kinds: intact must run before baselines")
     if args.tile is not None and args.tile < 1:
         raise st.StudyError(f"--tile = {args.tile}: a whole number >= 1")
-    # Each kind as its own sweep script would build it from these options (options.from_args).
-    sweep_args = argparse.Namespace(
-        spec=None, preset=args.preset, robots=args.robots, trials=None, seconds=args.seconds,
-        seed=None, name=None, save_series=args.save_series, amputation=None, max_legs=None,
-        amputation_time=None, amputation_mode=None,
-    )  # fmt: skip
-    return [options.from_args(k, sweep_args) for k in kinds]
+    # Each kind's preset with the parameters given, as its own sweep script builds it.
+    return [
+        st.validate(options.apply(presets.preset(args.preset, k), args), "command line")
+        for k in kinds
+    ]
 
 
 def steps(plan: list[st.Study], separate: bool = False) -> list[list[st.Study]]:

@@ -24,9 +24,9 @@ fraction re-forming a gait and re-adaptation time, each with its spread;
 mjx_legs/presentation/report.py).
 
 Options are the other sweeps' (mjx_legs.study.options.add_arguments); ``--trials`` sets the
-seeds per point, ``--seconds`` the horizon (the amputation stays at half of it). The study is
-written as a JSON study file and run through the sweeps' path (mjx_legs.cli.run_sweep), so
-resuming, chunking and the summary table work as for the other sweeps.
+seeds per point, ``--seconds`` the horizon (the amputation stays at half of it). The Study is
+run through the sweeps' path (mjx_legs.cli.run_sweep), so resuming, chunking and the summary
+table work as for the other sweeps.
 """
 
 from __future__ import annotations
@@ -35,7 +35,6 @@ import argparse
 import json
 import pathlib
 import sys
-import tempfile
 
 import numpy as np
 
@@ -45,8 +44,9 @@ if __package__ in (None, ""):  # run as a script: python sweeps/sensitivity.py
 from mjx_legs import cli
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import robots
-from mjx_legs.study import options
+from mjx_legs.study import options, schema
 from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 NAME = "sensitivity"
 # Study values of the learner (docs/model.md §1); every plane passes through them.
@@ -69,7 +69,7 @@ PRESETS = {
         "trials": 2,
         "slow": {"a_slow": (0.98, 0.992, 0.996), "b_slow": (2e-4, 4e-4, 8e-4)},
         "fast": {"a_fast": (0.5, 0.57, 0.7), "b_fast": (2.5e-3, 5e-3, 1e-2)},
-        "noise": {"noise": (0.05, 0.1, 0.2)},
+        "noise": {"noise_std": (0.05, 0.1, 0.2)},
         "fixed": {"alpha_fixed": (0.01, 0.025, 0.05)},
     },
     "paper": {
@@ -84,7 +84,7 @@ PRESETS = {
             "a_fast": (0.3, 0.5, 0.57, 0.7, 0.8),
             "b_fast": _log_spaced(1.25e-3, 2e-2, 5),
         },
-        "noise": {"noise": (0.0, 0.05, 0.1, 0.2, 0.3)},
+        "noise": {"noise_std": (0.0, 0.05, 0.1, 0.2, 0.3)},
         "fixed": {"alpha_fixed": (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)},
     },
 }
@@ -95,9 +95,8 @@ SAVE_SERIES = 0
 
 
 def _label(field: str, value: float) -> str:
-    short = {"a_slow": "As", "b_slow": "Bs", "a_fast": "Af", "b_fast": "Bf", "alpha_fixed": "alpha"}
-    short = short.get(field, field)
-    return f"{short}{value:.4g}"
+    """``Bs0.0004``: a grid value in a group name, the field's symbol (docs/model.md) or name."""
+    return f"{schema.meta(st.Group, field).symbol or field}{value:.4g}"
 
 
 def grid_groups(
@@ -160,30 +159,28 @@ def main(argv=None) -> int:
     )
     options.add_arguments(parser, NAME)
     parser.add_argument(
-        "--write-spec", type=pathlib.Path, help="write the preset's study (JSON) here and exit"
+        "--write-spec",
+        type=pathlib.Path,
+        help="write the study (JSON, options applied) here and exit",
     )
     args = parser.parse_args(argv)
-    if args.spec is not None:
-        return cli.run_sweep(NAME, args, parser)
-    # A preset: built here (with the horizon, so the amputation stays at half of it), then run
-    # as a study file through the sweeps' path (cli.run_sweep), which applies the other options.
+    # A preset is built here (with the horizon, so the amputation stays at half of it), then
+    # the other options set their fields in it, as in every sweep (options.from_args).
     try:
-        study = sensitivity_study(args.preset, seconds=args.seconds)
+        base = None if args.spec else sensitivity_study(args.preset, seconds=args.seconds)
+        study = options.from_args(NAME, args, base=base)
     except st.StudyError as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
     if args.write_spec is not None:
         args.write_spec.write_text(json.dumps(st.to_dict(study), indent=1) + "\n")
         print(f"wrote {args.write_spec} ({len(study.groups)} groups); run it with --spec")
         return 0
-    n = sum(g.trials for g in study.groups)
+    n = len(tb.expand(study, study.robots[0]))
     print(
-        f"sensitivity {args.preset}: {len(study.groups)} grid points x conditions, "
+        f"sensitivity {args.spec or args.preset}: {len(study.groups)} grid points x conditions, "
         f"{n} trials per robot, robots {list(study.robots)}"
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        args.spec = pathlib.Path(tmp) / f"{NAME}-{args.preset}.json"
-        args.spec.write_text(st.to_json(study))
-        return cli.run_sweep(NAME, args, parser)
+    return cli.run_sweep(NAME, args, parser, study=study)
 
 
 if __name__ == "__main__":

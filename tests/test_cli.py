@@ -1,9 +1,15 @@
 """`mjx-legs walk`: bad input fails fast, with a message naming the value, before compiling."""
 
+import argparse
+
+import numpy as np
 import pytest
 
 from mjx_legs import cli
 from mjx_legs.core import rollout as ro
+from mjx_legs.study import options
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 
 @pytest.fixture(autouse=True)
@@ -17,19 +23,32 @@ def no_compile(monkeypatch):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--legs", "5"], "got 5"),
-        (["--legs", "2"], "got 2"),
-        (["--legs", "six"], "six"),
-        (["--legs", "6", "--amputate", "L4"], "unknown leg 'L4' for a 6-legged robot"),
-        (["--legs", "6", "--amputate", "L1,R1,L2,R2"], "may lose at most 3"),
-        (["--legs", "6", "--amputate", "L1,L1"], "named twice"),
-        (["--Bs", "-0.1"], "--Bs must be a finite number >= 0, got '-0.1'"),
-        (["--Bf", "1.5"], "b_fast must be in [0, 1], got 1.5"),
-        (["--noise", "-1"], "--noise"),
-        (["--amputate", "L1", "--at", "40", "--seconds", "30"], "--at 40.0 s is not before"),
-        (["--seconds", "0"], "--seconds must be a finite number > 0, got '0'"),
+        (["--robots", "5"], "robots = 5: an even integer leg count >= 4"),
+        (["--robots", "2"], "robots = 2"),
+        (["--robots", "six"], "six"),
+        (["--robots", "6", "--amputation", "L4"], "unknown leg 'L4' for a 6-legged robot"),
+        (["--robots", "6", "--amputation", "L1,R1,L2,R2"], "may lose at most 3"),
+        (["--robots", "6", "--amputation", "L1,L1"], "named twice"),
+        (["--b-slow", "-0.1"], "group[0].b_slow = -0.1: a finite number in [0, 1] [1/tick]"),
+        (["--b-fast", "1.5"], "b_fast = 1.5: a finite number in [0, 1]"),
+        (["--noise-std", "-1"], "noise_std = -1.0: a finite number >= 0"),
+        (
+            ["--amputation", "L1", "--amputation-time", "40", "--seconds", "30"],
+            "amputation_time = 40.0: before the end of the trial (seconds = 30.0)",
+        ),
+        (["--seconds", "0"], "seconds = 0.0: a finite number > 0 [s]"),
+        (["--mode", "fixed"], "alpha_fixed = None: required for mode 'fixed'"),
+        (["--mode", "turbo"], "mode = 'turbo': one of adaptive, fixed"),
+        (["--friction", "1.2,0.8"], "friction = [1.2, 0.8]: a range [lo, hi] with 0 < lo <= hi"),
+        (["--seed", "-1"], "seed = -1: an integer in [0, 2**32)"),
         (["--model", "labx"], "unknown model 'labx'"),
         (["--model", "lab-wheels"], "unknown model ingredient 'wheels'"),
+        # the options' earlier names answer with the new ones
+        (["--legs", "6"], "--legs is now --robots"),
+        (["--Bs", "0.1"], "--Bs is now --b-slow"),
+        (["--amputate", "L1"], "--amputate is now --amputation"),
+        (["--at", "3"], "--at is now --amputation-time"),
+        (["--learner", "none"], "--learner is now --mode"),
     ],
 )
 def test_walk_rejects_bad_input_before_compiling(capsys, argv, message):
@@ -42,7 +61,29 @@ def test_walk_rejects_bad_input_before_compiling(capsys, argv, message):
 def test_leg_count_messages_name_the_option_once(capsys):
     for bad in ("5", "abc"):
         with pytest.raises(SystemExit):
-            cli.main(["walk", "--legs", bad])
+            cli.main(["walk", "--robots", bad])
         error = capsys.readouterr().err.strip().splitlines()[-1]  # after the usage lines
-        assert error.count("--legs") == 1, error
+        assert error.count("robots") == 1, error
         assert "even" in error and bad in error, error
+
+
+def test_walk_study_is_a_one_group_study_of_the_options():
+    """walk's trials are the trials of the one-group study its options describe: the same
+    schema, override rules and expansion as a sweep's (hence trial 0's parameters and key)."""
+    parser = argparse.ArgumentParser()
+    options.add_trial_arguments(parser, cli.WALK)
+    args = parser.parse_args(
+        ["--robots", "4", "--trials", "3", "--amputation", "L1", "--seconds", "10"]
+        + ["--b-slow", "0.001", "--seed", "5"]
+    )
+    study = options.trial_study(args)
+    assert study.robots == (4,) and study.seed == 5 and len(study.groups) == 1
+    (g,) = study.groups
+    assert g.trials == 3 and g.b_slow == 0.001 and g.amputation == ("L1",)
+    assert g.amputation_time == 5.0  # --seconds moved the default 15 s to mid-trial
+    table = tb.expand(study, 4)
+    assert list(table.pattern) == ["L1"] * 3 and len(set(table.friction)) == 3
+    same = st.override(cli.WALK, {"robots": (4,), "seconds": 10.0, "seed": 5},
+                       {"trials": 3, "amputation": ("L1",), "b_slow": 0.001})  # fmt: skip
+    for k, v in tb.expand(same, 4).columns().items():
+        np.testing.assert_array_equal(v, table.columns()[k], err_msg=k)

@@ -177,7 +177,7 @@ def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, 
     with monkeypatch.context() as m:
         m.setattr(cp, "compile_program", lambda *a: pytest.fail("recompiled a finished study"))
         assert run(tmp_path) == path
-    groups = (st.Group(name="intact", trials=3, noise=0.2),) + STUDY.groups[1:]
+    groups = (st.Group(name="intact", trials=3, noise_std=0.2),) + STUDY.groups[1:]
     changed = dataclasses.replace(STUDY, groups=groups)
     ran = []
     run(tmp_path, study=changed, keep_chunks=True, on_chunk=lambda n, c: ran.append(c))

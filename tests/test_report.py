@@ -361,7 +361,7 @@ def write_results(directory: pathlib.Path, with_sensitivity=True) -> pathlib.Pat
 def small_sensitivity_study():
     grid = {
         "slow": {"a_slow": (0.98, 0.992), "b_slow": (2e-4, 4e-4)},
-        "noise": {"noise": (0.05, 0.1)},
+        "noise": {"noise_std": (0.05, 0.1)},
     }
     return sensitivity.sensitivity_study(
         "quick", robots=(4,), seconds=6.0, trials=2, planes=("slow", "noise"), grid=grid

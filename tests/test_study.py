@@ -114,12 +114,13 @@ BAD = [
     ("negative trials", {"g.trials": -1}, ["trials", "-1", ">= 1"]),
     ("zero trials", {"g.trials": 0}, ["trials", "0"]),
     ("trials missing", {"g.trials": None}, ["trials", "required"]),
-    ("rate > 1", {"g.a_slow": 1.5}, ["a_slow", "1.5", "[0.0, 1.0]"]),
-    ("rate < 0", {"g.b_fast": -0.1}, ["b_fast", "-0.1", "[0.0, 1.0]"]),
-    ("negative noise", {"g.noise": -0.1}, ["noise", "-0.1", ">= 0"]),
+    ("rate > 1", {"g.a_slow": 1.5}, ["a_slow = 1.5", "in [0, 1]"]),
+    ("rate < 0", {"g.b_fast": -0.1}, ["b_fast = -0.1", "in [0, 1]"]),
+    ("negative noise", {"g.noise_std": -0.1}, ["noise_std = -0.1", ">= 0"]),
+    ("renamed key", {"g.noise": 0.1}, ["unknown key 'noise'", "now 'noise_std'"]),
     ("unknown mode", {"g.mode": "turbo"}, ["mode", "turbo", "adaptive", "slow_only"]),
-    ("unknown top key", {"secnds": 3}, ["unknown key", "secnds", "seconds"]),
-    ("unknown group key", {"g.nosie": 0.1}, ["unknown key", "nosie", "noise"]),
+    ("unknown top key", {"secnds": 3}, ["unknown key", "secnds", "did you mean 'seconds'"]),
+    ("unknown group key", {"g.nosie": 0.1}, ["unknown key", "nosie", "noise_std"]),
     ("amputation after end", {"g.amputation_time": 2.0}, ["amputation_time", "2.0", "before"]),
     ("bad amputation mode", {"g.amputation_mode": "cut"}, ["amputation_mode", "cut", "lift"]),
     ("fixed without alpha", {"g.mode": "fixed"}, ["alpha_fixed", "required"]),
@@ -127,7 +128,9 @@ BAD = [
     ("negative alpha", {"g.mode": "fixed", "g.alpha_fixed": -1.0}, ["alpha_fixed", "-1.0"]),
     ("negative seed", {"seed": -3}, ["seed", "-3"]),
     ("bad friction", {"friction": [1.2, 0.8]}, ["friction", "lo <= hi"]),
-    ("bad name", {"name": "a/b"}, ["name", "a/b"]),
+    ("bad name", {"name": "a/b"}, ["name = 'a/b'", "file-name"]),
+    ("empty pattern", {"g.amputation": ["L1", ""]}, ["amputation = ''", "at least one leg"]),
+    ("bad alpha table key", {"g.alpha_fixed": {"x": 0.1}}, ["alpha_fixed", "'x'", "leg count"]),
     ("zero seconds", {"seconds": 0.0}, ["seconds", "0.0", "> 0"]),
     ("no groups", {"group": []}, ["group", "at least one"]),
     ("duplicate group", {"g.name": "intact"}, ["name", "intact", "unique"]),
@@ -269,8 +272,12 @@ def test_expand_columns_modes_and_randomization():
     t = tb.expand(s, 4)
     assert len(t) == 9 and list(t.trial) == list(range(9))
     assert list(t.group) == ["intact"] * 3 + ["amp"] * 4 + ["fixed"] * 2
-    assert np.all(np.isinf(t.amputation_time[:3])) and np.all(t.amputation_time[3:] == 1.0)
-    assert list(t.amputation_mode) == ["none"] * 3 + ["lift"] * 4 + ["fix"] * 2
+    # no amputation = no disabled leg; the group's amputation settings are kept as they are
+    assert not t.disabled[:3].any() and list(t.pattern[:3]) == [""] * 3
+    assert list(t.n_amputated[:3]) == [0] * 3 and np.all(t.n_amputated[3:] >= 1)
+    assert np.all(t.amputation_time[:3] == st.DEFAULT_AMPUTATION_TIME)
+    assert np.all(t.amputation_time[3:] == 1.0)
+    assert list(t.amputation_mode) == ["lift"] * 7 + ["fix"] * 2
     assert np.all((t.n_amputated[3:7] >= 1) & (t.n_amputated[3:7] <= 2))
     assert list(t.pattern[7:]) == ["L1,R2"] * 2
     assert np.all(t.learn[7:] == 0) and np.all(t.alpha_fixed[7:] == np.float32(0.05))
@@ -279,6 +286,11 @@ def test_expand_columns_modes_and_randomization():
     p = t.params(np.array([0, 8]))
     assert p.disabled.shape == (2, 4) and p.controller.learn.tolist() == [1.0, 0.0]
     assert p.amputation_mode.tolist() == [0.0, 1.0]
+    # the program gets "no amputation" as it always had: +inf and mode 0 (derived here only)
+    assert p.amputation_time.tolist() == [np.inf, 1.0]
+    fix_intact = dataclasses.replace(s.groups[0], amputation_mode="fix", amputation_time=0.5)
+    q = tb.expand(dataclasses.replace(s, groups=(fix_intact,)), 4).params()
+    assert np.all(np.isinf(q.amputation_time)) and np.all(q.amputation_mode == 0)
 
 
 @pytest.mark.parametrize(
@@ -373,17 +385,33 @@ def test_from_args_overrides():
     a = options.from_args("amputation", _args("amputation", "--seconds", "10"))
     assert a.groups[0].amputation_time == 5.0  # moved to mid-trial
     a = options.from_args(
-        "amputation", _args("amputation", "--amputation", "all", "--max-legs", "2")
+        "amputation", _args("amputation", "--amputation", "all", "--max-amputated", "2")
     )
-    assert len(tb.expand(a, 6)) == 21
+    assert len(tb.expand(a, 6)) == 21 and a.groups[0].trials is None  # one per pattern
     a = options.from_args(
         "amputation", _args("amputation", "--amputation", "L1,R3;L2", "--trials", "4")
     )
     assert list(tb.expand(a, 6).pattern) == ["L1,R3", "L2", "L1,R3", "L2"]
     with pytest.raises(st.StudyError, match="robots = 5"):
         options.from_args("intact", _args("intact", "--robots", "4,5"))
-    with pytest.raises(st.StudyError, match="--robots = 'x'"):
-        options.from_args("intact", _args("intact", "--robots", "x"))
+    s = options.from_args("intact", _args("intact", "--b-slow", "0.001", "--mode", "slow_only"))
+    assert {(g.b_slow, g.mode) for g in s.groups} == {(0.001, "slow_only")}
+    a = options.from_args("amputation", _args("amputation", "--seconds", "40"))
+    assert a.groups[0].amputation_time == 15.0  # still before the end: kept
+
+
+def test_option_text_that_is_no_value_fails_while_parsing(capsys):
+    for argv, words in [
+        (["--robots", "x"], ["argument --robots", "'x'", "even leg counts"]),
+        (["--b-slow", "fast"], ["argument --b-slow", "'fast'", "a finite number in [0, 1]"]),
+        (["--max-legs", "2"], ["--max-legs is now --max-amputated"]),
+        (["--noise", "0.2"], ["--noise is now --noise-std"]),
+    ]:
+        with pytest.raises(SystemExit):
+            _args("amputation", *argv)
+        err = capsys.readouterr().err
+        for w in words:
+            assert w in err, (argv, err)
 
 
 def test_with_fixed_alpha_fills_placeholders_only():
@@ -444,7 +472,7 @@ def test_run_key_changes_with_whatever_changes_results():
     assert provenance.run_key(s, r, plan, [_Dev()], "device", deterministic=False) == key  # CPU
     assert key == provenance.run_key(s, r, plan, [_Dev()], "device")
     noisier = dataclasses.replace(
-        s, groups=(dataclasses.replace(s.groups[0], noise=0.2),) + s.groups[1:]
+        s, groups=(dataclasses.replace(s.groups[0], noise_std=0.2),) + s.groups[1:]
     )
     other_robot = dataclasses.replace(s, robots=(4, 6))  # adding a robot keeps legs4's chunks
     assert provenance.run_key(other_robot, r, plan, [_Dev()], "device") == key
@@ -467,7 +495,7 @@ def _fake_results(table, n_series=2, n_time=5):
     res = {"trial": table.trial, "series_trial": table.trial[:n_series]}
     res["m.speed_end"] = rng.normal(0.1, 0.05, n).astype(np.float32)
     res["m.gait_time"] = np.where(np.arange(n) % 2, np.inf, 3.0).astype(np.float32)
-    res["m.readapt_time"] = np.where(np.isinf(table.amputation_time), np.nan, 2.0)
+    res["m.readapt_time"] = np.where(table.n_amputated == 0, np.nan, 2.0)
     res["m.alpha_end"] = rng.uniform(0, 0.1, (n, L)).astype(np.float32)
     res["m.rel_phase_end"] = rng.uniform(-3, 3, (n, L, L)).astype(np.float32)
     res["m.gait_class_end"] = (np.arange(n) % 3).astype(np.int32)

@@ -146,8 +146,11 @@ def test_bad_inputs_fail_clearly(tmp_path, robot):
     "argv, message",
     [
         (["--legs", "5"], "--legs"),
-        (["--amputate", "L9"], "unknown leg 'L9'"),
-        (["--amputate", "L1", "--at", "20", "--seconds", "10"], "--at 20.0 s is not before"),
+        (["--amputation", "L9"], "unknown leg 'L9'"),
+        (
+            ["--amputation", "L1", "--amputation-time", "20", "--seconds", "10"],
+            "amputation_time = 20.0: before the end",
+        ),
         (["--out", "clip.avi"], "unknown video format"),
         (["--fps", "0"], "--fps must be >= 1"),
         (["--fps", "60", "--out", "clip.gif"], "too high for a GIF"),

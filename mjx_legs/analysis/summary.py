@@ -82,7 +82,7 @@ def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
         "classes": {GAIT_CLASSES[i]: int(c) for i, c in enumerate(classes) if c},
     }
     readapt = g.readapt_time.values
-    amputated = ~np.isnan(readapt)
+    amputated = g.n_amputated.values > 0  # the one encoding of an amputation: a disabled leg
     if amputated.any():
         left = h - g.amputation_time.values[amputated]
         row["readapt_median"] = stats.time_to_event(readapt[amputated], left).median

@@ -50,7 +50,9 @@ class ControllerParams:
     """Traced controller parameters, shared by all legs of one trial (scalars, float32).
 
     The learner mode is encoded in the numbers (``learn``, ``b_*``, ``alpha_fixed``), so every
-    mode runs through the same compiled program.
+    mode runs through the same compiled program. The defaults are the model's (docs/model.md
+    §1); a study's values are declared, with their allowed ranges, by its parameters
+    (mjx_legs/study/spec.py), which check them on the host before any program is built.
     """
 
     a_slow: jax.Array | float = 0.992  # As, retention of the slow integrator
@@ -83,27 +85,6 @@ def mode_params(
         return dataclasses.replace(p, b_fast=0.0)
     if mode is LearnerMode.FAST_ONLY:
         return dataclasses.replace(p, b_slow=0.0)
-    return p
-
-
-UNIT_INTERVAL_FIELDS = ("a_slow", "a_fast", "b_slow", "b_fast", "gamma")
-
-
-def validate_params(p: ControllerParams) -> ControllerParams:
-    """Check host-side (numpy) parameters; raises ``ValueError`` naming the field and value.
-
-    Retention factors, learning rates and gamma must lie in [0, 1]; alpha_fixed must be >= 0.
-    Works on scalars or arrays of values (every element is checked).
-    """
-    for name in UNIT_INTERVAL_FIELDS:
-        v = np.asarray(getattr(p, name), float)
-        bad = v[~((v >= 0.0) & (v <= 1.0))]
-        if bad.size:
-            raise ValueError(f"{name} must be in [0, 1], got {float(bad.flat[0])}")
-    v = np.asarray(p.alpha_fixed, float)
-    bad = v[~((v >= 0.0) & np.isfinite(v))]
-    if bad.size:
-        raise ValueError(f"alpha_fixed must be a finite number >= 0, got {float(bad.flat[0])}")
     return p
 
 

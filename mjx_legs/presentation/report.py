@@ -44,7 +44,8 @@ import xarray as xr
 from mjx_legs.analysis import claims, stats, summary
 from mjx_legs.core import metrics
 from mjx_legs.presentation import plots
-from mjx_legs.study import store
+from mjx_legs.study import patterns, schema, store
+from mjx_legs.study import spec as st
 
 KINDS = ("intact", "amputation", "baselines", "sensitivity")
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")
@@ -100,7 +101,7 @@ def classify(attrs: Mapping) -> tuple[str | None, bool]:
     if len(modes) > 1:
         return "baselines", False
     if modes == {"adaptive"}:
-        amputates = any(g.get("amputation", "none") != "none" for g in groups)
+        amputates = any(patterns.amputates(g.get("amputation", "none")) for g in groups)
         return ("amputation" if amputates else "intact"), False
     return None, False
 
@@ -208,7 +209,6 @@ def first_series(ds: xr.Dataset | None, amputated: bool) -> Series | None:
             continue
         s = ds.sel(series=trial)
         o = s.o.values
-        t_amp = float(row.amputation_time)
         return Series(
             trial=int(trial),
             t=ds.time.values,
@@ -218,7 +218,7 @@ def first_series(ds: xr.Dataset | None, amputated: bool) -> Series | None:
             # disabled legs' frozen phases are not drawn (NaN) once they are amputated
             theta=np.where(s.active.values, -np.arctan2(o[..., 1], o[..., 0]), np.nan),
             names=_leg_names(ds),
-            amputation_time=t_amp if np.isfinite(t_amp) else None,
+            amputation_time=float(row.amputation_time) if amputated else None,
             pattern=str(row.pattern.values),
         )
     return None
@@ -707,15 +707,18 @@ def gait_class_figure(results: Results) -> plt.Figure:
 
 # --- Sensitivity ------------------------------------------------------------------------------
 
+
+def _axis_label(field: str) -> str:
+    """``Bs, slow learning rate [1/tick]``: a group parameter's symbol, label and unit, as
+    declared (mjx_legs/study/spec.py)."""
+    m = schema.meta(st.Group, field)
+    return ", ".join(x for x in (m.symbol, m.label or field) if x) + f" [{m.unit}]"
+
+
 # Trial parameters a sensitivity plane may vary, in axis order (first varying = x axis), with
 # their axis labels. Rates and retention factors are per controller tick (1/27 s).
 PARAMETERS = {
-    "b_slow": "Bs, slow learning rate [1/tick]",
-    "a_slow": "As, slow retention [1/tick]",
-    "b_fast": "Bf, fast learning rate [1/tick]",
-    "a_fast": "Af, fast retention [1/tick]",
-    "noise_std": "foot-load noise std [normalized load]",
-    "alpha_fixed": "fixed alpha [1]",
+    f: _axis_label(f) for f in ("b_slow", "a_slow", "b_fast", "a_fast", "noise_std", "alpha_fixed")
 }
 # Outputs per grid point: (key, label). Medians with their interquartile range as the spread,
 # fractions with the Wilson 95 % interval.

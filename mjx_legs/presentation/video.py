@@ -25,6 +25,7 @@ An explicit ``MUJOCO_GL`` (set before Python starts) is always respected.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 import itertools
@@ -41,9 +42,12 @@ import mujoco
 import numpy as np
 
 from mjx_legs.core import controller as ctl
+from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.robots import Robot
-from mjx_legs.study import options, provenance
+from mjx_legs.study import options, presets, provenance
+from mjx_legs.study import spec as st
+from mjx_legs.study import table as tb
 
 # --- Markings [rgba] ----------------------------------------------------------------------
 STANCE_RGBA = (0.15, 0.8, 0.2, 1.0)  # foot on the ground (Record.contact)
@@ -470,6 +474,10 @@ def write_video(frames, path: str | pathlib.Path, fps: float) -> pathlib.Path:
 # ------------------------------------------------------------------------------------------
 
 
+# One trial of 10 s, the legs lost at 5 s (the trial study of mjx-legs walk, shorter).
+VIDEO = presets.trial_study_base("video", {"seconds": 10.0}, {"amputation_time": 5.0})
+
+
 def add_cli(sub) -> None:
     """``mjx-legs video``: the trial options of ``mjx-legs walk`` (mjx_legs.study.options)."""
     p = sub.add_parser(
@@ -477,7 +485,7 @@ def add_cli(sub) -> None:
         help="run one trial and render it offscreen to an .mp4 or .gif (tracking camera)",
         description="Tibia and foot are green in stance, orange in swing; disabled legs turn red.",
     )
-    options.add_trial_arguments(p, seconds=10.0, at=5.0)
+    options.add_trial_arguments(p, VIDEO, exclude=("trials",))
     p.add_argument(
         "--out", type=pathlib.Path, default=None, help="default results/video/legs<N>.mp4"
     )
@@ -491,10 +499,19 @@ def add_cli(sub) -> None:
 
 
 def video(args) -> int:
-    robot = options.trial_robot(args)
+    """``mjx-legs video``: trial 0 of the one-group study of the options (options.trial_study),
+    the trial ``mjx-legs walk`` runs first with the same options, rendered."""
+    study = options.trial_study(args)
+    if len(study.robots) != 1:
+        raise st.StudyError(
+            f"command line: study.robots = {list(study.robots)}: one leg count (a video shows "
+            "one robot)"
+        )
+    table = tb.expand(study, study.robots[0])
+    robot = robots.load_robot(table.n_legs, table.bodies[0])
     out = args.out or pathlib.Path("results/video") / f"legs{robot.n_legs}.mp4"
     # Every check before jax compiles anything: parameters, format and writer, GL backend.
-    params = options.trial_params(args, robot)
+    params = jax.tree.map(lambda x: x[0], table.params(np.array([0])))
     if args.distance is not None and args.distance <= 0:
         raise ValueError(f"--distance must be > 0, got {args.distance}")
     try:
@@ -504,9 +521,9 @@ def video(args) -> int:
         print(f"mjx-legs video: error: {e}", file=sys.stderr)
         return 1
 
-    settings = ro.Settings(seconds=args.seconds, record_qpos=True)
+    settings = dataclasses.replace(study.settings(), record_qpos=True)
     rollout = jax.jit(ro.make_rollout(robot, settings))
-    key = provenance.trial_keys(args.seed, [0])[0]  # = walk's trial 0 of this seed
+    key = provenance.trial_keys(study.seed, table.trial[:1])[0]  # = walk's trial 0
     t0 = time.perf_counter()
     rec = jax.tree.map(np.asarray, jax.block_until_ready(rollout(params, key)))
     t_sim = time.perf_counter() - t0
@@ -532,7 +549,8 @@ def video(args) -> int:
     t_render = time.perf_counter() - t0
     dx, dy = rec.pos[-1, :2] - rec.pos[0, :2]
     print(
-        f"{robot.n_legs}-legged robot, {args.seconds:g} s, learner {args.learner}: simulated in "
+        f"{robot.n_legs}-legged robot, {study.seconds:g} s, mode {study.groups[0].mode}: "
+        "simulated in "
         f"{t_sim:.1f} s (with compile); root moved {dx:+.2f} m in x, {dy:+.2f} m in y\n"
         f"{len(frames)} frames at {args.fps} fps rendered with MUJOCO_GL={backend} and "
         f"written in {t_render:.1f} s"

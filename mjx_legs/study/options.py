@@ -1,12 +1,20 @@
-"""Command-line options shared by the sweep scripts, ``mjx-legs study``, ``walk`` and ``video``.
+"""Command-line options of the sweep scripts, ``mjx-legs study``, ``walk`` and ``video``,
+generated from the schema.
 
-Sweeps: :func:`add_arguments` declares a sweep's options (preset or ``--spec``, then overrides);
-:func:`from_args` turns them into a validated :class:`mjx_legs.study.spec.Study`.
+:func:`add_parameters` adds one option per parameter of :class:`mjx_legs.study.spec.Study` and
+:class:`mjx_legs.study.spec.Group` (:mod:`mjx_legs.study.schema`): ``--b-slow`` for ``b_slow``,
+its help the field's help with its unit and allowed values. An option's text is read by the
+field's declaration (text that is no number fails while the options are parsed); the values
+are checked with the study they set, by :func:`mjx_legs.study.spec.validate` like a study
+file's, before anything is compiled, with messages naming the field, the value and what is
+allowed. :func:`given` reads back the options that were given, for
+:func:`mjx_legs.study.spec.override`.
 
-One trial (``mjx-legs walk`` and ``mjx-legs video``): :func:`add_trial_arguments` declares the
-options, :func:`trial_robot` and :func:`trial_params` read them back into a robot and its
-:class:`mjx_legs.core.rollout.TrialParams`. Every value is checked on the host, before anything
-is compiled: a bad value fails in milliseconds with a message naming it.
+Sweeps: :func:`add_arguments` = the run options (preset or ``--spec``, output, chunks) and every
+parameter; :func:`from_args` = the preset or study file with the given parameters set, validated.
+One trial (``mjx-legs walk`` and ``mjx-legs video``): :func:`add_trial_arguments` and
+:func:`trial_study`, a one-group study built by the same schema and expansion, so ``walk``'s trial
+i is trial i of that study (its parameters and its key).
 """
 
 from __future__ import annotations
@@ -15,23 +23,107 @@ import argparse
 import dataclasses
 import math
 import pathlib
+from collections.abc import Iterable
 
-import numpy as np
+from mjx_legs.study import schema
+from mjx_legs.study.presets import PRESETS, preset
+from mjx_legs.study.spec import Group, Study, load, override, validate
 
-from mjx_legs.core import controller as ctl
-from mjx_legs.core import robots
-from mjx_legs.core import rollout as ro
-from mjx_legs.core import sensing as sn
-from mjx_legs.study import patterns
-from mjx_legs.study.presets import PRESETS, preset, with_trials
-from mjx_legs.study.spec import (
-    AMPUTATION_MODES,
-    DEFAULT_AMPUTATION_TIME,
-    Study,
-    StudyError,
-    load,
-    validate,
-)
+CLASSES = (Study, Group)
+
+# --- Parameters -------------------------------------------------------------------------------
+
+
+def _converter(name: str, m: schema.Meta):
+    """An argparse type: the text read by the field's declaration (schema.parse_text); the
+    value is checked with the whole study (spec.validate), like a study file's."""
+
+    def convert(text: str):
+        try:
+            value = schema.parse_text(m, text)
+        except schema.Invalid as e:
+            raise argparse.ArgumentTypeError(f"{e.value!r}: {e.allowed}") from None
+        return value
+
+    convert.__name__ = name  # argparse's "invalid <name> value" for errors outside the schema
+    return convert
+
+
+class _Renamed(argparse.Action):
+    """An option's earlier name: parsing it fails with the new one."""
+
+    def __init__(self, option_strings, dest, new: str, **kw):
+        super().__init__(option_strings, dest, nargs="?", help=argparse.SUPPRESS, **kw)
+        self.new = new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is now {self.new}")
+
+
+def parameters(only: Iterable[str] | None = None, trial: bool = False, exclude=()):
+    """(cls, name, Meta) of the parameters offered: all, the dests ``only``, those of one trial
+    (``trial``: not what only a study saves), minus ``exclude``."""
+    out = []
+    for cls in CLASSES:
+        for name, m in schema.fields(cls):
+            dest = schema.dest(name, m)
+            if (only is not None and dest not in only) or dest in exclude:
+                continue
+            if trial and not m.trial_option:
+                continue
+            out.append((cls, name, m))
+    return out
+
+
+def add_parameters(
+    parser: argparse.ArgumentParser,
+    *,
+    only: Iterable[str] | None = None,
+    trial: bool = False,
+    exclude: Iterable[str] = (),
+    defaults: Study | None = None,
+    title: str = "study parameters",
+    description: str | None = None,
+) -> argparse.ArgumentParser:
+    """One option per parameter (see :func:`parameters`); ``defaults``: the study whose values
+    the help shows as defaults (None: the help says none). Options default to None: not given."""
+    group = parser.add_argument_group(title, description)
+    seen = {}
+    for cls, name, m in parameters(only, trial, tuple(exclude)):
+        dest = schema.dest(name, m)
+        if dest in seen:
+            raise ValueError(f"{cls.__name__}.{name} and {seen[dest]} share the option {dest}")
+        seen[dest] = f"{cls.__name__}.{name}"
+        shown = dataclasses.MISSING
+        if defaults is not None:
+            shown = getattr(defaults if cls is Study else defaults.groups[0], name)
+        group.add_argument(
+            schema.flag(name, m),
+            dest=dest,
+            type=_converter(name, m),
+            default=None,
+            help=schema.cli_help(m, shown),
+        )
+        for old in m.formerly:
+            if old.startswith("--") and old != schema.flag(name, m):
+                group.add_argument(old, action=_Renamed, new=schema.flag(name, m), dest=f"_{dest}")
+    return parser
+
+
+def given(args: argparse.Namespace) -> tuple[dict, dict]:
+    """({Study field: value}, {Group field: value}) of the parameter options that were given."""
+    out = ({}, {})
+    for cls, name, m in parameters():
+        value = getattr(args, schema.dest(name, m), None)
+        if value is not None:
+            out[CLASSES.index(cls)][name] = value
+    return out
+
+
+def apply(study: Study, args: argparse.Namespace) -> Study:
+    """``study`` with the given parameter options set (:func:`mjx_legs.study.spec.override`)."""
+    return override(study, *given(args))
+
 
 # --- Sweeps -----------------------------------------------------------------------------------
 
@@ -40,27 +132,12 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str) -> argparse.Argume
     """Options of a ``kind`` sweep (see :func:`from_args`); kind "all" adds every option."""
     parser.add_argument("--preset", choices=PRESETS, default="quick")
     parser.add_argument("--spec", type=pathlib.Path, help="a study file (TOML/JSON) instead")
-    parser.add_argument("--robots", help="leg counts, e.g. 4,6,8,20 (default: the preset's)")
-    parser.add_argument("--trials", type=int, help="trials per group (default: the preset's)")
-    parser.add_argument("--seconds", type=float, help="simulated time per trial [s]")
-    parser.add_argument("--seed", type=int, help="study seed")
-    parser.add_argument("--name", help="study name (output files <name>-legs<n>.nc)")
-    parser.add_argument("--save-series", type=int, help="series for the first N per group")
-    parser.add_argument(
-        "--model", help="every group's body and sensing, e.g. as_written, lab (docs/model.md)"
-    )
-    parser.add_argument("--substeps", type=int, help="physics steps per 1/27 s tick (default 8)")
     parser.add_argument(
         "--out", type=pathlib.Path, default=pathlib.Path("results"), help="output directory"
     )
     parser.add_argument("--chunk-size", type=int, help="trials per chunk file")
     parser.add_argument("--tile", type=int, help="trials per device and program call")
     parser.add_argument("--no-progress", action="store_true")
-    if kind in ("amputation", "all"):
-        parser.add_argument("--amputation", help="random (default), all, or patterns 'L1,R3;L2'")
-        parser.add_argument("--max-legs", type=int, help="at most this many legs per pattern")
-        parser.add_argument("--amputation-time", type=float, help="[s] (default 15, or T/2)")
-        parser.add_argument("--amputation-mode", choices=AMPUTATION_MODES)
     if kind in ("baselines", "all"):
         parser.add_argument(
             "--intact", type=pathlib.Path, help="intact results (file, or directory of them)"
@@ -68,97 +145,49 @@ def add_arguments(parser: argparse.ArgumentParser, kind: str) -> argparse.Argume
         parser.add_argument(
             "--reference-trials", type=int, help="trials of the intact run made without --intact"
         )
-    return parser
-
-
-def from_args(kind: str, args: argparse.Namespace) -> Study:
-    """The validated study of a sweep's parsed options (preset or --spec, then overrides)."""
-    study = load(args.spec) if args.spec else preset(args.preset, kind)
-    top = {}
-    if args.robots:
-        top["robots"] = parse_robots(args.robots)
-    for opt, field in (("seconds", "seconds"), ("seed", "seed"), ("name", "name")):
-        if getattr(args, opt) is not None:
-            top[field] = getattr(args, opt)
-    if args.save_series is not None:
-        top["save_series"] = args.save_series
-    if getattr(args, "substeps", None) is not None:
-        top["substeps"] = args.substeps
-    if getattr(args, "model", None) is not None:
-        top["groups"] = tuple(dataclasses.replace(g, model=args.model) for g in study.groups)
-    study = dataclasses.replace(study, **top)
-    if args.trials is not None:
-        study = with_trials(study, args.trials)
-    if kind == "amputation":
-        study = _amputation_overrides(study, args)
-    return validate(study, "command line" if not args.spec else str(args.spec))
-
-
-def parse_robots(text: str) -> tuple[int, ...]:
-    """Leg counts from ``"4,6,8,20"`` (checked later by ``validate``); StudyError if not ints."""
-    try:
-        return tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise StudyError(
-            f"--robots = {text!r}: comma-separated leg counts, e.g. 4,6,8,20"
-        ) from None
-
-
-def _amputation_overrides(study: Study, args: argparse.Namespace) -> Study:
-    """Apply --amputation/--max-legs/--amputation-time/--amputation-mode to amputating groups."""
-    change = {}
-    if args.amputation:
-        amp = args.amputation
-        change["amputation"] = patterns.parse(amp)  # a kind, or patterns "L1,R3;L2"
-        if amp != "random" and args.trials is None:
-            change["trials"] = None  # enumerated patterns: one trial per pattern by default
-    if args.max_legs is not None:
-        change["max_amputated"] = args.max_legs
-    if args.amputation_mode:
-        change["amputation_mode"] = args.amputation_mode
-    if args.amputation_time is not None:
-        change["amputation_time"] = args.amputation_time
-    elif args.seconds is not None and args.seconds <= DEFAULT_AMPUTATION_TIME:
-        change["amputation_time"] = args.seconds / 2  # keep the amputation mid-trial
-    groups = tuple(
-        dataclasses.replace(g, **change) if g.amputates or "amputation" in change else g
-        for g in study.groups
+    return add_parameters(
+        parser,
+        description="Each sets its field in the preset's or --spec file's study; group "
+        "parameters set it in every group. Enumerated patterns (--amputation all or a list) "
+        "without --trials run one trial per pattern; --seconds without --amputation-time "
+        "moves an amputation that would fall after the end to mid-trial.",
     )
-    return dataclasses.replace(study, groups=groups)
+
+
+def from_args(kind: str, args: argparse.Namespace, base: Study | None = None) -> Study:
+    """The validated study of a sweep's parsed options: ``base`` (default: the --spec file, or
+    the preset of ``kind``) with the given parameters set."""
+    study = base or (load(args.spec) if args.spec else preset(args.preset, kind))
+    return validate(apply(study, args), str(args.spec) if args.spec else "command line")
 
 
 # --- One trial (mjx-legs walk, mjx-legs video) -------------------------------------------------
 
 
-def nonneg(name):
-    """An argparse type: a finite number >= 0; messages name the option ``name``."""
+def add_trial_arguments(p: argparse.ArgumentParser, base: Study, exclude=()) -> None:
+    """The parameters of one trial's study (read back by :func:`trial_study`); ``base``: the
+    study they change (:func:`mjx_legs.study.presets.trial_study_base`), shown as defaults."""
+    add_parameters(
+        p,
+        trial=True,
+        exclude=exclude,
+        defaults=base,
+        title="trial parameters",
+        description="The trials are those of a one-group study with these values "
+        "(mjx_legs/study/spec.py): trial i has the parameters and the JAX key of that study's "
+        "trial i (key fold_in(key(seed), i)). --seconds without --amputation-time moves an "
+        "amputation that would fall after the end to mid-trial.",
+    )
+    p.set_defaults(trial_base=base)
 
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (v >= 0 and math.isfinite(v)):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0, got {text!r}")
-        return v
 
-    return parse
-
-
-def positive(name):
-    """An argparse type: a finite number > 0."""
-
-    def parse(text):
-        v = nonneg(name)(text)
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
-        return v
-
-    return parse
+def trial_study(args: argparse.Namespace) -> Study:
+    """The validated one-group study of ``walk``/``video``'s options (host only, no JAX)."""
+    return validate(apply(args.trial_base, args), "command line")
 
 
 def positive_int(name):
-    """An argparse type: an integer >= 1."""
+    """An argparse type for options that are no study parameter: an integer >= 1."""
 
     def parse(text):
         try:
@@ -172,100 +201,16 @@ def positive_int(name):
     return parse
 
 
-def _legs(text):
-    # argparse names the option itself ("argument --legs: ..."): the message says the rest.
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"the leg count must be an even integer >= 4 (e.g. 4, 6, 8, 20), got {text!r}"
-        ) from None
-    try:
-        return robots.validate_leg_count(n)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
+def nonneg(name):
+    """An argparse type for options that are no study parameter: a finite number >= 0."""
 
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (v >= 0 and math.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0, got {text!r}")
+        return v
 
-def _seed(text):
-    # A study seed (mjx_legs.study.spec.validate allows the same range).
-    try:
-        v = int(text)
-    except ValueError:
-        v = -1
-    if not 0 <= v < 2**32:
-        raise argparse.ArgumentTypeError(
-            f"the seed must be an integer in [0, 2**32) (a study seed), got {text!r}"
-        )
-    return v
-
-
-def _model(text):
-    try:
-        ro.parse_model(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
-def add_trial_arguments(p: argparse.ArgumentParser, *, seconds=30.0, at=15.0) -> None:
-    """The options that describe one trial (read back by :func:`trial_params`)."""
-    p.add_argument("--legs", type=_legs, default=6, help="even leg count >= 4 (study: 4, 6, 8, 20)")
-    p.add_argument("--seconds", type=positive("--seconds"), default=seconds, help="simulated [s]")
-    p.add_argument(
-        "--model",
-        type=_model,
-        default=None,
-        help="body and sensing (docs/model.md), e.g. lab, as_written, lab-servo "
-        "(default: lab-body_joint)",
-    )
-    p.add_argument(
-        "--seed",
-        type=_seed,
-        default=0,
-        help="study seed: trial i runs with the JAX key of trial i of a study with this seed "
-        "(mjx_legs.study.provenance.trial_key), so trial 0 replays the key of a study's trial 0; "
-        "the trial's parameters are the options given here",
-    )
-    p.add_argument("--amputate", default="", help="legs to disable, e.g. L1,R2")
-    p.add_argument("--at", type=nonneg("--at"), default=at, help="amputation time [s]")
-    p.add_argument("--hold", choices=("lift", "fix"), default="lift", help="disabled-leg posture")
-    p.add_argument(
-        "--learner", choices=[m.name.lower() for m in ctl.LearnerMode], default="adaptive"
-    )
-    p.add_argument("--alpha", type=nonneg("--alpha"), default=0.0, help="alpha for --learner fixed")
-    for flag, field in (
-        ("--As", "a_slow"),
-        ("--Af", "a_fast"),
-        ("--Bs", "b_slow"),
-        ("--Bf", "b_fast"),
-    ):
-        p.add_argument(flag, type=nonneg(flag), default=None, dest=field, help=f"override {field}")
-    p.add_argument("--noise", type=nonneg("--noise"), default=0.1, help="foot-load noise std")
-
-
-def trial_robot(args) -> robots.Robot:
-    """The robot of ``args``: its leg count and the body variant its model names."""
-    body, _ = ro.parse_model(args.model or ro.DEFAULT_MODEL)
-    return robots.load_robot(args.legs, body)
-
-
-def trial_params(args, robot):
-    """Host-side validation and construction of one trial's parameters (no JAX tracing)."""
-    rates = {k: getattr(args, k) for k in ("a_slow", "a_fast", "b_slow", "b_fast")}
-    rates = {k: v for k, v in rates.items() if v is not None}
-    cparams = ctl.validate_params(ctl.mode_params(args.learner, args.alpha, **rates))
-    disabled = np.zeros(robot.n_legs)
-    disabled[list(robots.parse_legs(args.amputate, robot.n_legs))] = 1.0
-    if disabled.any() and args.at >= args.seconds:
-        raise ValueError(f"--at {args.at} s is not before the end of the trial ({args.seconds} s)")
-    mode = ro.AmputationMode.NAMES.index(args.hold)
-    _, sensing = ro.parse_model(args.model or ro.DEFAULT_MODEL)
-    return ro.default_params(
-        robot,
-        controller=cparams,
-        sensing=sn.SENSING[sensing],
-        disabled=disabled,
-        amputation_time=args.at,
-        amputation_mode=mode,
-        noise_std=args.noise,
-    )
+    return parse

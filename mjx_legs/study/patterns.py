@@ -39,6 +39,12 @@ def parse(amputation: str | Sequence[str]) -> str | tuple[str, ...]:
     return tuple(amputation)
 
 
+def amputates(amputation: str | Sequence[str]) -> bool:
+    """Whether a group with this rule loses legs: every rule but "none" (each of its trials then
+    has at least one disabled leg, the one per-trial encoding of an amputation)."""
+    return parse(amputation) != "none"
+
+
 def legs(amputation: str | Sequence[str], n_legs: int) -> list[tuple[int, ...]]:
     """Leg indices of each explicit pattern of ``amputation`` on ``n_legs`` legs, validated
     (``ValueError`` naming the leg, from :func:`mjx_legs.core.robots.parse_legs`)."""
@@ -77,7 +83,7 @@ def group_patterns(g: Group, n_legs: int, rng: np.random.Generator) -> list[tupl
     """The patterns of a group on ``n_legs`` legs, one per trial (None: no amputation)."""
     k = g.max_amputated or n_legs // 2
     rule = parse(g.amputation)
-    if rule == "none":
+    if not amputates(rule):
         return None
     if rule == "random":
         return random_patterns(rng, n_legs, g.trials, k)

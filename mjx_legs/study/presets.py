@@ -2,7 +2,8 @@
 
 :func:`preset` builds one (docs/model.md §5 sizes for "paper", CPU-sized for "quick");
 :func:`with_fixed_alpha` fills the baselines' "intact" alpha placeholder once it is measured
-(:func:`mjx_legs.study.run.fixed_alpha_reference`). The fidelity ablation's studies are in
+(:func:`mjx_legs.study.run.fixed_alpha_reference`); :func:`trial_study_base` is the one-group
+study of ``mjx-legs walk`` and ``video``. The fidelity ablation's studies are in
 :mod:`mjx_legs.study.fidelity`.
 """
 
@@ -12,7 +13,7 @@ import dataclasses
 from collections.abc import Mapping
 
 from mjx_legs.core import robots
-from mjx_legs.study.spec import INTACT_ALPHA, Group, Study, fail
+from mjx_legs.study.spec import INTACT_ALPHA, Group, Study, fail, override
 
 KINDS = ("intact", "amputation", "baselines")
 PRESETS = ("quick", "paper")
@@ -58,6 +59,14 @@ def preset(name: str, kind: str, **overrides) -> Study:
     )
     fields.update(overrides)
     return Study(**fields)
+
+
+def trial_study_base(
+    name: str = "walk", top: Mapping | None = None, group: Mapping | None = None
+) -> Study:
+    """The study of ``mjx-legs walk`` and ``video`` before their options: one group ``name`` of
+    one trial with the schema's defaults, ``top`` and ``group`` fields set (spec.override)."""
+    return override(Study(name=name, groups=(Group(name=name, trials=1),)), top, group)
 
 
 def with_fixed_alpha(study: Study, alpha: Mapping[int, float]) -> Study:

@@ -39,8 +39,8 @@ if TYPE_CHECKING:
 
 # Modules of mjx_legs (dotted, from the package) whose source changes results: hashed into the
 # chunk key. The core layer (robot models, controller, sensing, closed loop, metrics, the trial)
-# and the study modules that turn a study into trial parameters (its defaults, the amputation
-# patterns and their random draws, the table of trials).
+# and the study modules that turn a study into trial parameters (the parameters' declarations
+# and defaults, the amputation patterns and their random draws, the table of trials).
 RESULT_MODULES = (
     "core.robots",
     "core.controller",
@@ -48,6 +48,7 @@ RESULT_MODULES = (
     "core.rollout",
     "core.metrics",
     "core.trial",
+    "study.schema",
     "study.spec",
     "study.patterns",
     "study.table",

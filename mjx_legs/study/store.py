@@ -10,10 +10,13 @@ time series loads in milliseconds); and netCDF/HDF5 is a standard format that an
 
 Final file ``<out>/<study>-legs<n>.nc``, dimensions:
   trial (N), leg (L), leg2 (L), series (S <= N), time (T'), xyz (3), neuron (2).
-Coordinates on ``trial``: every trial parameter (see :class:`mjx_legs.study.table.TrialTable`):
-  seed, group, mode, a_slow, a_fast, b_slow, b_fast, alpha_fixed, learn, noise_std, friction,
-  joint_jitter, yaw_jitter, amputation_time (+inf: none), amputation_mode, n_amputated,
-  pattern, and ``disabled`` (trial, leg).
+Coordinates on ``trial``: every column of :class:`mjx_legs.study.table.TrialTable`
+  (``table.COLUMNS``, derived from the parameters' declarations in mjx_legs/study/spec.py), with
+  the declared unit as ``units``: seed, group, mode, a_slow, a_fast, b_slow, b_fast,
+  alpha_fixed, learn, noise_std, friction, joint_jitter, yaw_jitter, amputation_time,
+  amputation_mode, n_amputated, pattern, model, body, sensing, and ``disabled`` (trial, leg).
+  A trial without a disabled leg (``n_amputated`` 0, ``pattern`` "") has no amputation; its
+  amputation_time and amputation_mode are its group's settings and had no effect.
 Data variables: the per-trial metrics of :func:`mjx_legs.core.metrics.trial_metrics` on (trial,),
   (trial, leg) or (trial, leg, leg2); time series of the saved trials on (series, time, ...):
   pos (xyz), yaw, up_z, o (leg, neuron), alpha, load, f_pred, error, expected, contact, active.
@@ -171,7 +174,8 @@ def build_dataset(
             dims = ("series", "time") + SERIES_DIMS[name]
             data[name] = xr.Variable(dims, value, _unit_attrs(SERIES_UNITS.get(name)))
     ds = xr.Dataset(data, coords=coords, attrs=attrs)
-    ds["amputation_time"].attrs["units"] = "s"
+    for name, unit in table.units().items():
+        ds[name].attrs["units"] = unit
     ds["time"].attrs["units"] = "s"
     return ds
 

@@ -6,6 +6,15 @@ Generator seeded by ``(study seed, leg count, group index)`` (:func:`group_rng`)
 draws never depend on the size of the other groups. Each row keeps its study seed and its
 global trial index, from which its JAX key is derived
 (:func:`mjx_legs.study.provenance.trial_key`), never from a chunk index.
+
+The columns are derived from the schema (:data:`COLUMNS`): ``trial``, then every column that a
+parameter of :class:`mjx_legs.study.spec.Study` or :class:`mjx_legs.study.spec.Group` declares
+(``columns`` of :func:`mjx_legs.study.schema.param`). A field's first column holds its value,
+broadcast to its trials, unless the expansion derives it (:func:`_derived`: rates after the
+learner mode, the friction draw, the amputation's ``disabled``/``pattern``/``n_amputated``, the
+model's ``body``/``sensing``). The program's inputs (:meth:`TrialTable.params`) are the columns
+named after fields of :class:`mjx_legs.core.rollout.TrialParams` and
+:class:`mjx_legs.core.controller.ControllerParams`.
 """
 
 from __future__ import annotations
@@ -19,7 +28,7 @@ import numpy as np
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import rollout as ro
 from mjx_legs.core import sensing as sn
-from mjx_legs.study import patterns
+from mjx_legs.study import patterns, schema
 from mjx_legs.study.spec import (
     AMPUTATION_MODES,
     RATE_FIELDS,
@@ -30,50 +39,39 @@ from mjx_legs.study.spec import (
     fail,
 )
 
+# Every per-trial column, in order: the trial index, then the columns the schema declares.
+COLUMNS = ("trial",) + tuple(
+    c for cls in (Study, Group) for _, m in schema.fields(cls) for c in m.columns
+)
+# The field (cls, name) that declares each column (trial: none).
+COLUMN_FIELDS = {
+    c: (cls, name) for cls in (Study, Group) for name, m in schema.fields(cls) for c in m.columns
+}
+_DTYPES = {float: np.float32, int: np.int64}  # a field's type -> its column's (others: str)
+# Controller fields a study does not vary (no column): the study's values of ControllerParams.
+_CONSTANT_CONTROLLER_FIELDS = tuple(
+    f.name for f in dataclasses.fields(ctl.ControllerParams) if f.name not in COLUMNS
+)
 
-@dataclasses.dataclass(frozen=True)
-class TrialTable:
-    """Every trial of a study on one robot: numpy arrays with a leading trial axis (N,).
 
-    trial: (N,) int global trial index; seed: (N,) int study seed; group, mode, pattern,
-    amputation_mode: (N,) str (pattern "L1,R3" or "", amputation_mode "none" without one);
-    a_slow, a_fast, b_slow, b_fast, alpha_fixed, learn: (N,) effective controller values after
-    :func:`mjx_legs.core.controller.mode_params`; noise_std, friction, joint_jitter [rad],
-    yaw_jitter [rad]: (N,); disabled: (N, L) bool; amputation_time: (N,) [s], +inf without
-    an amputation; n_amputated: (N,) int; model, body, sensing: (N,) str, the group's model
-    name and the body variant and sensing map it names (:func:`mjx_legs.core.rollout.parse_model`).
-    """
-
-    n_legs: int
-    trial: np.ndarray
-    seed: np.ndarray
-    group: np.ndarray
-    mode: np.ndarray
-    a_slow: np.ndarray
-    a_fast: np.ndarray
-    b_slow: np.ndarray
-    b_fast: np.ndarray
-    alpha_fixed: np.ndarray
-    learn: np.ndarray
-    noise_std: np.ndarray
-    friction: np.ndarray
-    joint_jitter: np.ndarray
-    yaw_jitter: np.ndarray
-    disabled: np.ndarray
-    amputation_time: np.ndarray
-    amputation_mode: np.ndarray
-    n_amputated: np.ndarray
-    pattern: np.ndarray
-    model: np.ndarray
-    body: np.ndarray
-    sensing: np.ndarray
+class _Rows:
+    """The methods of :class:`TrialTable` (its fields are generated from :data:`COLUMNS`)."""
 
     def __len__(self) -> int:
         return len(self.trial)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Every per-trial array by name (not n_legs)."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)[1:]}
+        """Every per-trial array by name (not n_legs), in COLUMNS order."""
+        return {c: getattr(self, c) for c in COLUMNS}
+
+    def units(self) -> dict[str, str]:
+        """{column: unit} of the columns whose declaring field has a unit (its first column)."""
+        out = {}
+        for c, (cls, name) in COLUMN_FIELDS.items():
+            m = schema.meta(cls, name)
+            if m.columns[0] == c and m.unit != schema.NO_UNIT:
+                out[c] = m.unit
+        return out
 
     def take(self, index: np.ndarray) -> TrialTable:
         """The rows ``index`` (1-D int array)."""
@@ -89,39 +87,62 @@ class TrialTable:
         return tuple(dict.fromkeys(str(b) for b in self.body))
 
     def params(self, index: np.ndarray | None = None) -> ro.TrialParams:
-        """Traced parameters of the rows ``index`` (all rows if None): float32 leaves (n,)."""
+        """Traced parameters of the rows ``index`` (all rows if None): float32 leaves (n,).
+
+        Each TrialParams and ControllerParams field is the column of its name, except those
+        derived here: the body index, the sensing map, and the amputation's time and mode,
+        which rows without a disabled leg get as +inf and 0 (lift), as the program always had
+        them (its metrics read "no disabled leg" as no amputation either way).
+        """
         body_index = np.array([self.bodies.index(str(b)) for b in self.body])
         if index is not None:
             body_index = body_index[index]
         t = self if index is None else self.take(index)
         n = len(t)
         f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+        cols = t.columns()
         base = ctl.ControllerParams()
         controller = ctl.ControllerParams(
-            a_slow=f32(t.a_slow),
-            a_fast=f32(t.a_fast),
-            b_slow=f32(t.b_slow),
-            b_fast=f32(t.b_fast),
-            learn=f32(t.learn),
-            alpha_fixed=f32(t.alpha_fixed),
+            **{k: f32(cols[k]) for k in (*RATE_FIELDS, "learn", "alpha_fixed")},
             **{k: f32(np.full(n, getattr(base, k))) for k in _CONSTANT_CONTROLLER_FIELDS},
         )
-        mode = np.array(
-            [AMPUTATION_MODES.index(m) if m != "none" else 0 for m in t.amputation_mode]
-        )
-        sensing = jax.tree.map(lambda *xs: f32(xs), *[sn.SENSING[str(name)] for name in t.sensing])
+        amputated = t.n_amputated > 0
+        mode = [AMPUTATION_MODES.index(str(m)) for m in t.amputation_mode]
+        derived = {
+            "controller": controller,
+            "body": f32(body_index),
+            "sensing": jax.tree.map(
+                lambda *xs: f32(xs), *[sn.SENSING[str(name)] for name in t.sensing]
+            ),
+            "amputation_time": f32(np.where(amputated, t.amputation_time, np.inf)),
+            "amputation_mode": f32(np.where(amputated, mode, 0)),
+        }
         return ro.TrialParams(
-            controller=controller,
-            sensing=sensing,
-            body=f32(body_index),
-            disabled=f32(t.disabled),
-            noise_std=f32(t.noise_std),
-            amputation_time=f32(t.amputation_time),
-            amputation_mode=f32(mode),
-            friction=f32(t.friction),
-            joint_jitter=f32(t.joint_jitter),
-            yaw_jitter=f32(t.yaw_jitter),
+            **{
+                f.name: derived[f.name] if f.name in derived else f32(cols[f.name])
+                for f in dataclasses.fields(ro.TrialParams)
+            }
         )
+
+
+TrialTable = dataclasses.make_dataclass(
+    "TrialTable",
+    [("n_legs", int)] + [(c, np.ndarray) for c in COLUMNS],
+    bases=(_Rows,),
+    frozen=True,
+    module=__name__,
+)
+TrialTable.__doc__ = """Every trial of a study on one robot: arrays with a leading trial axis (N,).
+
+Fields: ``n_legs`` and one array per name of :data:`COLUMNS`: ``trial`` (N,) int, the global
+trial index; then each parameter's columns (mjx_legs/study/spec.py says what each field is):
+seed (int); group, mode, amputation_mode, model (str); the effective controller values a_slow,
+a_fast, b_slow, b_fast, alpha_fixed, learn after :func:`mjx_legs.core.controller.mode_params`,
+noise_std, friction (the draw), joint_jitter [rad], yaw_jitter [rad], amputation_time [s]
+(float32); ``disabled`` (N, L) bool, the one encoding of an amputation (no leg: none), with its
+``pattern`` ("L1,R3", "" for none) and ``n_amputated`` (int); ``body`` and ``sensing`` (str), the
+body variant and sensing map the model names (:func:`mjx_legs.core.rollout.parse_model`).
+"""
 
 
 def concat_tables(tables: Sequence[TrialTable]) -> TrialTable:
@@ -133,12 +154,8 @@ def concat_tables(tables: Sequence[TrialTable]) -> TrialTable:
     """
     if len({t.n_legs for t in tables}) != 1:
         raise ValueError("tables of different robots cannot be joined")
-    cols = {k: np.concatenate([t.columns()[k] for t in tables]) for k in tables[0].columns()}
+    cols = {k: np.concatenate([t.columns()[k] for t in tables]) for k in COLUMNS}
     return TrialTable(n_legs=tables[0].n_legs, **cols)
-
-
-# Controller fields a study does not vary: the study's values of ControllerParams.
-_CONSTANT_CONTROLLER_FIELDS = ("gamma", "signed_error", "mi", "lift_sign")
 
 
 def group_rng(seed: int, n_legs: int, group_index: int) -> np.random.Generator:
@@ -152,38 +169,46 @@ def expand(study: Study, n_legs: int) -> TrialTable:
         fail("<study>", "robots", n_legs, f"one of the study's robots {list(study.robots)}")
     check_resolved(study)
     parts = [_expand_group(study, g, gi, n_legs) for gi, g in enumerate(study.groups)]
-    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in COLUMNS[1:]}
     cols["trial"] = np.arange(len(cols["group"]))
     return TrialTable(n_legs=n_legs, **cols)
 
 
 def _expand_group(study: Study, g: Group, gi: int, n_legs: int) -> dict[str, np.ndarray]:
+    """The columns of one group's trials: derived (:func:`_derived`), else the field's value."""
     rng = group_rng(study.seed, n_legs, gi)
-    pats = patterns.group_patterns(g, n_legs, rng)
-    body, sensing = ro.parse_model(g.model)
+    pats = patterns.group_patterns(g, n_legs, rng)  # first draws: the patterns, then friction
     n = g.trials if pats is None else len(pats)
+    cols = _derived(study, g, n_legs, n, pats, rng)
+    for c in COLUMNS[1:]:
+        if c not in cols:
+            cls, name = COLUMN_FIELDS[c]
+            value = getattr(study if cls is Study else g, name)
+            m = schema.meta(cls, name)
+            cols[c] = (
+                np.full(n, value, _DTYPES[m.type]) if m.type in _DTYPES else np.array([value] * n)
+            )
+    return cols
+
+
+def _derived(study, g: Group, n_legs: int, n: int, pats, rng) -> dict[str, np.ndarray]:
+    """The columns the expansion computes: effective controller values (the learner mode),
+    the friction draw, the amputation's disabled legs and what follows from them, and the
+    model's body and sensing."""
     rates = {k: getattr(g, k) for k in RATE_FIELDS}
     cp = ctl.mode_params(g.mode, alpha_for(g, n_legs) or 0.0, **rates)
     disabled = np.zeros((n, n_legs), bool)
     for i, p in enumerate(pats or ()):
         disabled[i, list(p)] = True
     lo, hi = study.friction
+    body, sensing = ro.parse_model(g.model)
     full = lambda v, dtype=np.float32: np.full(n, v, dtype)  # noqa: E731
     return {
-        "seed": full(study.seed, np.int64),
-        "group": np.array([g.name] * n),
-        "mode": np.array([g.mode] * n),
         **{k: full(getattr(cp, k)) for k in (*RATE_FIELDS, "alpha_fixed", "learn")},
-        "noise_std": full(g.noise),
         "friction": rng.uniform(lo, hi, n).astype(np.float32),
-        "joint_jitter": full(study.joint_jitter),
-        "yaw_jitter": full(study.yaw_jitter),
         "disabled": disabled,
-        "amputation_time": full(g.amputation_time if pats else np.inf),
-        "amputation_mode": np.array([g.amputation_mode if pats else "none"] * n),
+        "pattern": np.array([patterns.pattern_name(np.flatnonzero(d), n_legs) for d in disabled]),
         "n_amputated": disabled.sum(axis=1).astype(np.int64),
-        "pattern": np.array([patterns.pattern_name(p, n_legs) for p in pats] if pats else [""] * n),
-        "model": np.array([g.model] * n),
         "body": np.array([body] * n),
         "sensing": np.array([sensing] * n),
     }
