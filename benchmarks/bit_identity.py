@@ -9,11 +9,20 @@ column also says whether the raw bytes are the same). Global attributes are comp
 except provenance that names the run rather than its results (PROVENANCE_ATTRS: run key, git
 commit, wall and compile times, where the program came from; more with ``--ignore-attr``).
 Prints one table per file and exits 1 on any difference or missing file/variable, else 0.
+
+Encodings changed by design are read through explicit mappings (LEGACY), applied only where the
+reference file uses the old encoding and reported under the table: since parameters are declared
+once (mjx_legs/study/schema.py), the group key ``noise`` of the ``study`` attribute is
+``noise_std``, and a trial without a disabled leg (``n_amputated`` 0, the one encoding of no
+amputation) carries its group's ``amputation_time`` and ``amputation_mode`` instead of +inf and
+"none". The mapping checks both sides: the old file must hold exactly +inf / "none" there, the
+new one exactly the group's setting from its own ``study`` attribute.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import sys
 
@@ -31,6 +40,70 @@ PROVENANCE_ATTRS = (
     "chunks_run",
     "program",
 )
+
+
+# Old -> new names of study keys (the results files' ``study`` attribute), per group table.
+LEGACY_GROUP_KEYS = {"noise": "noise_std"}
+# Coordinates that had an encoding of "no amputation" of their own: (old value, group key).
+LEGACY_NO_AMPUTATION = {"amputation_time": np.inf, "amputation_mode": "none"}
+
+
+def legacy(a: xr.Dataset, b: xr.Dataset) -> tuple[dict, list[str], bool]:
+    """The reference file's values read through the mappings of the module docstring:
+    ({variable or "@study": value for the comparison}, notes, mapping consistent)."""
+    out, notes, ok = {}, [], True
+    if "study" in a.attrs and "study" in b.attrs:
+        old, new = json.loads(a.attrs["study"]), json.loads(b.attrs["study"])
+        renamed = 0
+        for g in old.get("group", []):
+            for k_old, k_new in LEGACY_GROUP_KEYS.items():
+                if k_old in g and k_new not in g:
+                    g[k_new] = g.pop(k_old)
+                    renamed += 1
+        if renamed:
+            out["@study"] = json.dumps(old, sort_keys=True, separators=(",", ":"))
+            names = ", ".join(f"{k} -> {v}" for k, v in LEGACY_GROUP_KEYS.items())
+            notes.append(f"mapped: study attribute, group keys {names} ({renamed} groups)")
+        groups = {g["name"]: g for g in new.get("group", [])}
+    else:
+        groups = {}
+    if "n_amputated" not in a or "group" not in a:
+        return out, notes, ok
+    intact = np.asarray(a.n_amputated.values) == 0
+    for name, old_value in LEGACY_NO_AMPUTATION.items():
+        if name not in a or name not in b or not intact.any():
+            continue
+        x, y = np.asarray(a[name].values), np.asarray(b[name].values)
+        was_old = np.array([v == old_value for v in x[intact]])
+        if not was_old.any():
+            continue
+        if not was_old.all() or x.shape != y.shape:
+            ok = False
+            notes.append(f"mapping FAILED: {name} of trials without a disabled leg is mixed")
+            continue
+        expected = np.array(
+            [groups.get(str(g), {}).get(name) for g in np.asarray(a.group.values)[intact]],
+            dtype=object,
+        )
+        got = y[intact]
+        match = [
+            e is not None and (np.float32(e) == v if name == "amputation_time" else e == v)
+            for e, v in zip(expected, got, strict=True)
+        ]
+        if not all(match):
+            ok = False
+            notes.append(
+                f"mapping FAILED: {name} of trials without a disabled leg is not the group's"
+            )
+            continue
+        mapped = x.copy()
+        mapped[intact] = got
+        out[name] = mapped
+        notes.append(
+            f"mapped: {name} of {int(intact.sum())} trials without a disabled leg, "
+            f"{old_value!r} -> the group's setting"
+        )
+    return out, notes, ok
 
 
 def _values_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -69,6 +142,7 @@ def compare_file(a_path: pathlib.Path, b_path: pathlib.Path, ignore: set[str]):
         xr.open_dataset(a_path, engine="h5netcdf") as a,
         xr.open_dataset(b_path, engine="h5netcdf") as b,
     ):
+        mapped, notes, ok = legacy(a, b)
         for name in dict.fromkeys([*a.variables, *b.variables]):
             kind = "coord" if name in a.coords or name in b.coords else "data"
             if name not in a.variables or name not in b.variables:
@@ -77,7 +151,7 @@ def compare_file(a_path: pathlib.Path, b_path: pathlib.Path, ignore: set[str]):
                 ok = False
                 continue
             va, vb = a[name].variable, b[name].variable
-            x, y = np.asarray(va.values), np.asarray(vb.values)
+            x, y = np.asarray(mapped.get(name, va.values)), np.asarray(vb.values)
             same_meta = va.dims == vb.dims and x.dtype == y.dtype and x.shape == y.shape
             equal = same_meta and _values_equal(x, y)
             bits = same_meta and _same_bytes(x, y)
@@ -89,7 +163,10 @@ def compare_file(a_path: pathlib.Path, b_path: pathlib.Path, ignore: set[str]):
                          "yes" if bits else "no", _max_diff(x, y)))  # fmt: skip
         present = set(a.attrs) | set(b.attrs)
         for key in sorted(present - ignore):
-            va, vb = a.attrs.get(key, "<missing>"), b.attrs.get(key, "<missing>")
+            va, vb = (
+                mapped.get(f"@{key}", a.attrs.get(key, "<missing>")),
+                b.attrs.get(key, "<missing>"),
+            )
             equal = np.shape(va) == np.shape(vb) and _values_equal(np.asarray(va), np.asarray(vb))
             ok &= equal
             if not equal:
@@ -98,6 +175,7 @@ def compare_file(a_path: pathlib.Path, b_path: pathlib.Path, ignore: set[str]):
         note = f"{len(present - ignore)} global attributes compared; ignored as provenance: " + (
             ", ".join(sorted(present & ignore)) or "none"
         )
+        note = "\n".join([note, *notes])
     return rows, note, ok
 
 
