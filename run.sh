@@ -3,7 +3,7 @@
 #   bash run.sh            the quick study on CPU (intact, amputation, baselines on the 6-legged
 #                          robot, 30 s trials): results, figures and claims under results/quick
 #   bash run.sh test       the test suite
-#   bash run.sh -- CMD...  any command inside the environment (e.g. bash run.sh -- mjx-legs walk --legs 6)
+#   bash run.sh -- CMD...  any command inside the environment (e.g. bash run.sh -- mjx-legs walk --robots 6)
 set -euo pipefail
 cd "$(dirname "$0")"
 
