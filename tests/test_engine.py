@@ -97,7 +97,7 @@ def test_small_study_end_to_end(reference):
     assert ds.series.values.tolist() == [0, 3, 5]  # first trial of each group
     assert ds.group.values.tolist() == ["intact"] * 3 + ["amp"] * 2 + ["fixed"]
     assert ds.pattern.values[5] == "L1" and ds.disabled.values[5].tolist() == [1, 0, 0, 0]
-    assert np.isinf(ds.amputation_time.values[:3]).all() and ds.amputation_time.values[3] == 0.5
+    assert (ds.n_amputated.values[:3] == 0).all() and ds.amputation_time.values[3] == 0.5
     for name in ("speed_pre", "speed_end", "gait_time", "readapt_time", "fell", "diverged"):
         assert ds[name].dims == ("trial",), name
     assert ds.alpha_end.dims == ("trial", "leg") and ds.rel_phase_end.dims[-1] == "leg2"
