@@ -17,16 +17,21 @@ import xarray as xr
 from mjx_legs.analysis import stats
 from mjx_legs.analysis.claims import Results
 from mjx_legs.analysis.summary import horizon
+from mjx_legs.study import schema
+from mjx_legs.study import spec as st
+
+
+def _axis_label(field: str) -> str:
+    """``Bs, slow learning rate [1/tick]``: a group parameter's symbol, label and unit, as
+    declared (mjx_legs/study/spec.py)."""
+    m = schema.meta(st.Group, field)
+    return ", ".join(x for x in (m.symbol, m.label or field) if x) + f" [{m.unit}]"
+
 
 # Trial parameters a sensitivity plane may vary, in axis order (first varying = x axis), with
 # their axis labels. Rates and retention factors are per controller tick (1/27 s).
 PARAMETERS = {
-    "b_slow": "Bs, slow learning rate [1/tick]",
-    "a_slow": "As, slow retention [1/tick]",
-    "b_fast": "Bf, fast learning rate [1/tick]",
-    "a_fast": "Af, fast retention [1/tick]",
-    "noise_std": "foot-load noise std [normalized load]",
-    "alpha_fixed": "fixed alpha [1]",
+    f: _axis_label(f) for f in ("b_slow", "a_slow", "b_fast", "a_fast", "noise_std", "alpha_fixed")
 }
 # Outputs per grid point: (key, label). Medians with their interquartile range as the spread,
 # fractions with the Wilson 95 % interval.

@@ -97,7 +97,6 @@ def first_series(ds: xr.Dataset | None, amputated: bool) -> Series | None:
             continue
         s = ds.sel(series=trial)
         o = s.o.values
-        t_amp = float(row.amputation_time)
         return Series(
             trial=int(trial),
             t=ds.time.values,
@@ -107,7 +106,7 @@ def first_series(ds: xr.Dataset | None, amputated: bool) -> Series | None:
             # disabled legs' frozen phases are not drawn (NaN) once they are amputated
             theta=np.where(s.active.values, -np.arctan2(o[..., 1], o[..., 0]), np.nan),
             names=_leg_names(ds),
-            amputation_time=t_amp if np.isfinite(t_amp) else None,
+            amputation_time=float(row.amputation_time) if amputated else None,
             pattern=str(row.pattern.values),
         )
     return None

@@ -39,7 +39,7 @@ import xarray as xr
 from mjx_legs.analysis import claims, explain, sensitivity, summary
 from mjx_legs.analysis.claims import Results
 from mjx_legs.presentation import figures, sensitivity_figures
-from mjx_legs.study import store
+from mjx_legs.study import patterns, store
 
 KINDS = ("intact", "amputation", "baselines", "sensitivity")
 DPI = 110
@@ -86,7 +86,7 @@ def kind_of(attrs: Mapping) -> tuple[str | None, str]:
     if len(modes) > 1:
         return "baselines", BY_GROUPS
     if modes == {"adaptive"}:
-        amputates = any(g.get("amputation", "none") != "none" for g in groups)
+        amputates = any(patterns.amputates(g.get("amputation", "none")) for g in groups)
         return ("amputation" if amputates else "intact"), BY_GROUPS
     return None, BY_GROUPS
 
