@@ -57,7 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--no-deterministic",
         action="store_true",
-        help="GPU: faster kernels (x1.7 for 20 legs on an H200) whose results differ from run "
+        help="GPU: faster kernels (BENCHMARKS.md) whose results differ from run "
         "to run; such a run is never resumed",
     )
     ap.add_argument("--no-progress", action="store_true")

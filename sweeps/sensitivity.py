@@ -21,7 +21,7 @@ are ``<plane>-<condition>-<field><value>...``: ``mjx-legs report`` reads the pla
 prefix and the axes from the trial coordinates that vary within it, and draws heatmaps of the
 outputs per point (fraction forming a gait, gait-formed time, speed, converged alpha,
 fraction re-forming a gait and re-adaptation time, each with its spread;
-mjx_legs/presentation/report.py).
+mjx_legs/analysis/sensitivity.py and mjx_legs/presentation/sensitivity_figures.py).
 
 Options are the other sweeps' (mjx_legs.study.options.add_arguments); ``--trials`` sets the
 seeds per point, ``--seconds`` the horizon (the amputation stays at half of it). The Study is

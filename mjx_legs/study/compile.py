@@ -35,8 +35,8 @@ from mjx_legs.study import executables, provenance, store
 from mjx_legs.study.plan import Plan
 from mjx_legs.study.table import TrialTable
 
-# Run-to-run deterministic GPU kernels (no atomics in scatter/reduce). Without it, the same
-# executable on the same H100 gave different bits on a repeated run (measured, 4 legs, 1 s).
+# Run-to-run deterministic GPU kernels (no atomics in scatter/reduce): without them the same
+# executable on the same inputs can give different bits on a second run (BENCHMARKS.md).
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
 PLACEMENTS = ("device", "spmd")
 
@@ -86,11 +86,9 @@ def program(robot: robots.Robot | robots.RobotSet, settings: ro.Settings):
 
 _COMPILED: dict[tuple, object] = {}  # compiled executables, reused by later studies
 # One lowering at a time. Lowering (tracing) holds the GIL, so robots compiling ahead on
-# threads lowered interleaved and each finished only when all had: on an H200 host the
-# 4-legged program, the first to run, waited 135 s in a cold paper study, while each program
-# took 60-66 s to lower beside four others against about 15 s alone (BENCHMARKS.md). In
-# turn, each program starts its XLA compilation (which runs without the GIL) as soon as it
-# is lowered, and the first robot runs sooner.
+# threads would lower interleaved and each finish only when all had (BENCHMARKS.md). In turn,
+# each program starts its XLA compilation (which runs without the GIL) as soon as it is
+# lowered, and the first robot runs sooner.
 _LOWERING = threading.Lock()
 # How each executable of _COMPILED was made: "store" (loaded by study.executables) or
 # "compiled" (traced, lowered and compiled by XLA, possibly from JAX's persistent cache).

@@ -1,11 +1,10 @@
 """Compiled study programs on disk, so that a warm run neither compiles nor traces.
 
 JAX's persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``) saves XLA's compilation, but
-a warm run still traces and lowers every program to compute that cache's key: 6-10 s per robot
-on a 2-core CPU and 10-15 s on the GPU hosts (BENCHMARKS.md), one robot at a time, because
-tracing holds the GIL. This store keeps the compiled executable itself
-(``jax.experimental.serialize_executable``) under a key of everything that determines it, and
-a later process loads it in about a second.
+a warm run still traces and lowers every program to compute that cache's key, one robot at a
+time, because tracing holds the GIL (the cost per robot is in BENCHMARKS.md). This store keeps
+the compiled executable itself (``jax.experimental.serialize_executable``) under a key of
+everything that determines it, and a later process loads it without tracing.
 
 Where: ``$MJX_LEGS_EXECUTABLES`` if set (``off`` disables the store), else
 ``<JAX compilation cache dir>/mjx_legs-executables`` when JAX's cache has a directory (run.sh
@@ -99,8 +98,8 @@ def _prepare_runtime() -> None:
 
     jaxlib loads its CPU LAPACK kernels (MJX's Cholesky factorizations call them) the first
     time a program that needs them is lowered. A process that only loads a stored executable
-    never lowers one, and calling into the unloaded kernels crashes it (measured: a segfault
-    on the first call, 2-core CPU, jax 0.11.2). Lowering one small Cholesky loads them."""
+    never lowers one, and calling into the unloaded kernels crashes it (a segfault on the
+    first call). Lowering one small Cholesky loads them."""
     x = np.eye(2, dtype=np.float32)
     jax.jit(jax.numpy.linalg.cholesky).lower(x)
 

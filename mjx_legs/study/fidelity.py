@@ -56,7 +56,7 @@ def cells() -> tuple[Cell, ...]:
 
 
 PRESETS = {
-    # CPU: the 4-legged robot, 2 trials per cell, 8 s (two programs, about 2-3 min on 2 cores).
+    # CPU: the 4-legged robot, 2 trials per cell, 8 s (two programs).
     "quick": dict(robots=(4,), trials=2, seconds=8.0, save_series=1),
     # GPU: the four robots, 64 trials per cell, 30 s.
     "paper": dict(robots=(4, 6, 8, 20), trials=64, seconds=30.0, save_series=2),

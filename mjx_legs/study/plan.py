@@ -16,11 +16,9 @@ by ``MAX_TILE`` and by the study size (next power of two >= N), at least ``MIN_T
   metrics = METRIC_COPIES * n_records * L * 8       (complex64 (T, L) phasor arrays)
             + WINDOW_COPIES * window * L^2 * 8    (the lock test's window of pair products),
   physics = PHYSICS_COPIES * bytes of one mjx.Data.
-XLA's memory_analysis() of the 20-legged, 30 s program on CPU (tile 4): temporaries 1.04 MB +
-outputs 0.51 MB per trial (estimate 2.3 MB). Before the lock test ran as a scan over records
-(metrics.lock_flags) it held (T, L, L) arrays: 6.67 MB of temporaries per trial for the same
-program. Small tiles carry a fixed ~30 MB of scratch that the estimate ignores.
-Speed is measured by benchmarks/bench.py only (see BENCHMARKS.md).
+The estimate is checked against XLA's ``memory_analysis()`` of the compiled program
+(BENCHMARKS.md); a small tile's fixed scratch is not in it. Speed is measured by
+benchmarks/bench.py only (see BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -40,20 +38,18 @@ from mjx_legs.study.spec import StudyError
 
 # A batch of 1 compiles to a different program (different bits) than batches 2..7 on CPU.
 MIN_TILE = 2
-# Largest tile per platform. CPU: MJX throughput on 2 cores levels off well below this
-# (MJX_NOTES: ~batch 32-128) and small tiles keep the padding of small studies low. GPU: one
-# H200 still gained from 1024 to 8192 trials (MJX_NOTES, 6 legs).
+# Largest tile per platform. CPU: MJX throughput levels off at small batches and small tiles
+# keep the padding of small studies low. GPU: throughput still grows to thousands of trials
+# (BENCHMARKS.md).
 MAX_TILE = {"cpu": 16, "gpu": 8192}
 DEFAULT_MAX_TILE = 1024  # other platforms: unmeasured, a middle ground between the two
 # [bytes] per CPU device: small next to any workstation's RAM; with MAX_TILE["cpu"] = 16 it
-# only binds for very long horizons (a 20-legged, 30 s trial needs about 2.3 MB).
+# only binds for very long horizons.
 CPU_MEMORY_BUDGET = 2 * 2**30
 GPU_MEMORY_FRACTION = 0.5  # of the allocator's limit per device: XLA needs room for scratch
-# Working-set multipliers. XLA's memory_analysis() of the compiled CPU program, 20 legs x 30 s,
-# tile 4: 0.42 MB of temporaries per trial for the closed loop alone (about one mjx.Data), 1.04
-# MB with the metrics, i.e. about 5 (T, L) complex64 arrays more. 8 phasor copies, 2 lock
-# windows and 4 mjx.Data copies estimate 2.3 MB against the measured 1.55 MB (temporaries +
-# outputs): margin for backends that fuse less (GPU) and for scratch.
+# Working-set multipliers: the closed loop holds about one mjx.Data per trial and the metrics
+# a few (T, L) complex64 arrays; these copies overestimate XLA's memory_analysis() of the CPU
+# program (BENCHMARKS.md), a margin for backends that fuse less (GPU) and for scratch.
 METRIC_COPIES = 8
 WINDOW_COPIES = 2
 PHYSICS_COPIES = 4

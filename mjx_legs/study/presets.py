@@ -17,9 +17,8 @@ from mjx_legs.study.spec import INTACT_ALPHA, Group, Study, fail, override
 
 KINDS = ("intact", "amputation", "baselines")
 PRESETS = ("quick", "paper")
-# quick: the 6-legged robot, 30 s trials, on a 2-core CPU in under 1.5 minutes per sweep,
-# compile included (measured: intact 50 s, amputation 53 s, baselines 87 s with its
-# 16-trial intact reference run; one 16-trial tile of 30 s runs in about 12 s there).
+# quick: the 6-legged robot, 30 s trials, sized for a laptop CPU (minutes per sweep, compile
+# included; BENCHMARKS.md).
 QUICK_ROBOTS = (6,)
 QUICK_TRIALS = {"intact": 32, "amputation": 32, "baselines": 8}
 # paper: docs/model.md §5 sizes (baselines: 200 trials per mode, like the intact study).

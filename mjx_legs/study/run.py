@@ -45,30 +45,22 @@ Execution model
   trial keeps its study's seed and index, hence its key; only the tiles' composition differs
   from a separate run.
 
-Bit-identity (measured December 2026, jax 0.11.2; tests/test_engine.py checks the CPU rows)
-- CPU (2 cores): per-trial results depend on the compiled batch size: batches 2..7 gave bits
-  identical to each other, batches 1, 8, 9 and 10 each different ones (last-bit, 1e-7
-  differences that chaos then amplifies). Hence one compiled tile, ``MIN_TILE = 2``, the tile
-  in the chunk key, and a tile chosen without regard to the device count.
-- CPU: the same single-device executable on 1 or 4 (forced host) devices, or in 2
-  jax.distributed processes, gives identical bits; so do chunk sizes 2, 4, 6 and resumed runs.
-- CPU: an SPMD program (NamedSharding inputs over 2 or 4 devices, 2 trials per device) gave
-  bits identical between 2 and 4 devices but different from the 1-device program (up to 1e-6
-  after 1 s): hence "device" placement by default.
-- GPU (one H100): without deterministic kernels the SAME executable on the same inputs gave
-  different bits on a second run (atomics in scatter-adds; speeds differed by up to 0.018 m/s
-  after 1 s). With ``--xla_gpu_deterministic_ops=true`` repeated runs were identical, but
-  tiles grouped differently (chunk 3 vs 2 under the earlier, unaligned tiling) were not: per
-  -trial bits depend on the batch composition there. Hence aligned tiles, and run_study asks
-  for deterministic kernels (DETERMINISTIC_FLAG) unless told not to. Their cost, H200, 20
-  legs, batch 4096: 1.74x with the dense mass matrix, 4.7x with the sparse one (BENCHMARKS.md).
-  A cold and a warm paper study on one H200 gave bit-identical results (8 files). Not yet
-  measured on GPU: the aligned tiling's chunk-size invariance.
-- The rollout closes over the MJX model (``mjx.put_model``, committed to device 0). Under
-  jit the closed-over arrays became program constants: a sharded call over 4 CPU devices ran
-  without the "incompatible devices" error MJX_NOTES warns of, and per-device executables get
-  their own copy, so no explicit replication is needed. Across processes it did fail (process
-  1 cannot close over process 0's device): hence make_rollout's local-device default.
+Bit-identity rules (the measurements behind them: BENCHMARKS.md, "Bit identity of the engine";
+tests/test_engine.py checks the CPU ones)
+- On CPU, per-trial bits depend on the compiled batch size (batch 1 differs from 2 and more):
+  hence one compiled tile, ``MIN_TILE = 2``, the tile in the chunk key, and a tile chosen
+  without regard to the device count. The same single-device executable on several (forced
+  host) devices or in several jax.distributed processes gives identical bits, and so do other
+  chunk sizes and resumed runs.
+- An SPMD program (NamedSharding over several devices) differs in the last bits from the
+  single-device program: hence "device" placement by default.
+- On GPU, scatter-adds with atomics make a repeated run of the same executable differ, and
+  per-trial bits depend on the batch composition: hence aligned tiles, and run_study asks for
+  deterministic kernels (DETERMINISTIC_FLAG) unless told not to.
+- The rollout closes over the MJX model (``mjx.put_model``, committed to device 0). Under jit
+  the closed-over arrays become program constants, so a sharded call needs no explicit
+  replication; across processes a process cannot close over another's device: hence
+  make_rollout's local-device default.
 - A trial that produces NaN (e.g. NaN friction or noise) is flagged by ``diverged`` in its own
   row; the other trials of its tile are bit-identical to a clean run (vmapped trials never mix).
 
