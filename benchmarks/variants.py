@@ -130,7 +130,7 @@ def physics_rollout(robot, settings: rl.Settings):
         del params
         qpos = jnp.asarray(robot.stand_qpos, jnp.float32)
         qpos = qpos.at[qadr].add(OPEN_LOOP_JITTER * jax.random.normal(key, qadr.shape))
-        data = mjx.forward(mx, mjx.make_data(mx).replace(qpos=qpos))
+        data = mjx.make_data(mx).replace(qpos=qpos)  # the first step computes forward itself
 
         def tick(data, k):
             phase = 2 * jnp.pi * OPEN_LOOP_HZ * k * settings.control_dt

@@ -2,9 +2,9 @@
 
 One module fixture runs the four studies the report reads — intact, amputation, baselines (the
 fixed alpha measured from the intact results, as sweeps/baselines.py does) and the quick
-sensitivity grid through sweeps/sensitivity.py — on the 4-legged robot for 3 s, all through
-the engine with one tile size, so they share ONE compiled program (about a minute on 2 cores,
-most of it compiling). The notebook is then executed top to bottom with nbclient against
+sensitivity grid through sweeps/sensitivity.py — on the 4-legged robot for 1 s, all through
+the engine with the session's robot, horizon and tile, so they reuse the session's engine
+program (tests/programs.py). The notebook is then executed top to bottom with nbclient against
 those files, and ``mjx-legs report`` is run on them.
 """
 
@@ -24,12 +24,13 @@ from mjx_legs.presentation import figures, report
 from mjx_legs.study import presets
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
+from tests.programs import ENGINE_STUDY, ENGINE_TILE
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "analysis.ipynb"
 TWIN = ROOT / "notebooks" / "analysis.py"
-SECONDS = 3.0  # every study: same robot, horizon and tile -> one compiled program
-TILE = 2
+SECONDS = ENGINE_STUDY.seconds  # the session engine program's robot, horizon and tile
+TILE = ENGINE_TILE
 
 
 def _sensitivity_sweep():

@@ -391,8 +391,9 @@ def make_rollout(
         )
         yaw = params.yaw_jitter * jax.random.normal(k_yaw)
         qpos = qpos.at[3:7].set(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
+        # No mjx.forward here: the first mjx.step computes everything from qpos, qvel and
+        # ctrl, and a forward pass in the loop's initial carry would compile a second physics.
         data = mjx.make_data(model).replace(qpos=qpos)
-        data = mjx.forward(model, data)
         legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(n_legs))
         buffers = jnp.tile(sn.init_buffer(), (n_legs, 1))  # (L, MAX_WINDOW)
         targets = ctl.command_to_angle(

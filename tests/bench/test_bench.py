@@ -1,0 +1,151 @@
+"""benchmarks/bench.py and harness.py: the benchmark runs end to end on CPU (nothing here
+checks speed), its options, and its out-of-memory handling.
+
+CI-sized: the 4-legged robot, batch 1 and 2, 10 controller ticks; the smoke run's programs are
+the session's ``bench_smoke`` (tests/programs.py), reused by the peer agreement tests.
+"""
+
+import contextlib
+import dataclasses
+import io
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from benchmarks import bench, cpu_peer, harness, peer_compare, variants
+from tests.programs import BENCH_LEGS as LEGS
+from tests.programs import BENCH_SECONDS as SECONDS
+from tests.programs import BENCH_SETTINGS as SETTINGS
+
+
+def test_settings_match_the_smoke_run():
+    assert bench.settings_of(bench.parse_args(["--seconds", str(SECONDS)])) == SETTINGS
+    assert SETTINGS.n_ticks == peer_compare.CHECK_TICKS
+
+
+def test_harness_runs_end_to_end(bench_smoke):
+    out, result, text = bench_smoke
+    saved = json.loads(out.read_text())
+    assert saved["env"]["platform"] == jax.default_backend() and saved["env"]["mujoco"]
+    mjx = saved["mjx"]
+    assert [(r["variant"], r["legs"], r["batch"], r["status"]) for r in mjx] == [
+        ("base", LEGS, 1, "ok"),
+        ("base", LEGS, 2, "ok"),
+        ("u2", LEGS, 2, "ok"),
+        ("phys", LEGS, 2, "ok"),
+    ]
+    for r in mjx:
+        for key in ("lower_s", "compile_s", "wall_s", "steps_per_s", "sim_s_per_s", "peak_mb"):
+            assert r[key] > 0, key
+        assert r["physics_steps"] == SETTINGS.n_ticks * SETTINGS.substeps
+    assert mjx[0]["speedup_vs_b1"] == pytest.approx(1.0)
+    for r in mjx[2:]:
+        assert r["sim_vs_base"] > 0 and r["compile_vs_base"] > 0 and "speedup_vs_b1" not in r
+    assert saved["precompile_s"] > 0 and saved["env"]["compile_workers"] == 2
+    # Compiled ahead: every program is logged as it finishes, so a run cut short keeps them.
+    logged = sorted((e["program"], e["batch"]) for e in saved["compiled"])
+    assert logged == [("base", 1), ("base", 2), ("fit", 2), ("phys", 2), ("u2", 2)]
+    assert all(e["compile_s"] > 0 and e["done_at_s"] > 0 for e in saved["compiled"])
+    assert saved["precompile_s"] == max(e["done_at_s"] for e in saved["compiled"])
+    [fit] = saved["fit"]
+    assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
+    assert fit["compile_s"] > 0
+    peer = saved["peer"]
+    assert [(r["threads"], r["workers"]) for r in peer] == [
+        (1, "threads"),
+        (2, "threads"),
+        (2, "processes"),
+    ]
+    assert all(r["steps_per_s"] > 0 for r in peer)
+    assert saved["ratio"][0]["peer_steps_per_s"] == max(r["steps_per_s"] for r in peer[1:])
+    assert saved["ratio"][0]["mjx_batch"] == 2 and saved["ratio"][0]["ratio"] > 0
+    assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
+    assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(peer) + 1
+    # The ratio to the peer uses base rows only.
+    assert saved["ratio"][0]["mjx_steps_per_s"] == mjx[1]["steps_per_s"]
+    assert "| mjx/peer |" in out.with_suffix(".md").read_text()
+    # The table comes last.
+    tail = text[text.index("== MJX closed loop") :]
+    assert "steps/s" in tail and "mjx/peer" in tail and "max |MJX - peer|" in tail
+    assert text.rstrip().splitlines()[-1].startswith("wrote ")
+
+
+def test_unrolled_substeps_compute_the_same_trial(bench_smoke):
+    """Settings.unroll changes the loop structure, not the arithmetic."""
+    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
+    args = harness.call_args(robot, 2)
+    base = harness.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
+    unrolled = harness.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
+    for name in ("pos", "o", "load", "alpha"):
+        np.testing.assert_allclose(
+            getattr(unrolled, name), getattr(base, name), atol=1e-5, err_msg=name
+        )
+
+
+def test_parse_variant():
+    v = variants.parse_variant("fast:substeps=4,solver_iterations=2,matmul_precision=highest")
+    assert v.name == "fast" and v.precision == "highest" and v.stage == "closed-loop"
+    assert v.apply(SETTINGS) == dataclasses.replace(SETTINGS, substeps=4, solver_iterations=2)
+    v = variants.parse_variant("nd:deterministic=off,xla_gpu_autotune_level=0,stage=physics")
+    assert v.options == (("xla_gpu_deterministic_ops", False), ("xla_gpu_autotune_level", 0))
+    assert v.stage == "physics" and v.apply(SETTINGS) == SETTINGS
+    for bad, says in (
+        ("nocolon", "NAME:key=value"),
+        ("x:substeps", "is not key=value"),
+        ("x:bogus=1", "unknown key 'bogus'"),
+        ("x:stage=gpu", "stage 'gpu'"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            variants.parse_variant(bad)
+    assert bench.variant_plan("6=64,20=8", {6: [1, 2], 20: [1], 4: [1]}) == {6: 64, 20: 8}
+    assert bench.variant_plan(None, {6: [1, 32], 20: [1, 4]}) == {6: 32, 20: 4}
+
+
+def test_batch_plan():
+    assert bench.batch_plan(None, [4, 6], 8, 2) == {4: [1, 2, 4, 8], 6: [1, 2, 4, 8]}
+    plan = bench.batch_plan(["1,32", "20=1,64"], [6, 20], 8, 2)
+    assert plan == {6: [1, 32], 20: [1, 64]}
+
+
+def test_peer_workers_are_checked():
+    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()) as err:
+        bench.parse_args(["--peer-workers", "threads,fibers"])
+    assert "fibers" in err.getvalue() and "processes" in err.getvalue()
+
+
+def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
+    """An XLA resource-exhausted error becomes an "oom" row; larger batches are not tried."""
+
+    def fake_compile(n_legs, settings, batch, *_):
+        if batch >= 4:
+            raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 1 GiB")
+        raise AssertionError("only the out-of-memory path is exercised here")
+
+    monkeypatch.setattr(harness, "compile_rollout", fake_compile)
+    row = harness.bench_mjx(LEGS, SETTINGS, 4, 0.0)
+    assert row["status"] == "oom" and "RESOURCE_EXHAUSTED" in row["error"]
+    with pytest.raises(AssertionError):  # any other error propagates
+        harness.bench_mjx(LEGS, SETTINGS, 2, 0.0)
+
+    tried = []
+
+    def fake_bench(n_legs, settings, batch, min_s, *_):
+        tried.append(batch)
+        return dict(
+            engine="mjx",
+            legs=n_legs,
+            batch=batch,
+            status="oom" if batch >= 4 else "ok",
+            steps_per_s=1.0,
+            sim_s_per_s=1.0,
+            lower_s=0.0,
+            compile_s=0.0,
+        )
+
+    monkeypatch.setattr(harness, "bench_mjx", fake_bench)
+    argv = f"--robots {LEGS} --max-batch 64 --seconds {SECONDS} --out {tmp_path / 'b.json'}"
+    with contextlib.redirect_stdout(io.StringIO()):
+        bench.run_benchmark(bench.parse_args(argv.split()))
+    assert tried == [1, 2, 4]

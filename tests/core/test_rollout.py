@@ -1,0 +1,257 @@
+"""mjx_legs.core.rollout: the closed loop on the 6-legged robot.
+
+Invariants (no NaN, vmap equals single trials, body variants as their own programs, the record
+stride), amputation (disabled legs freeze), the gait's emergence, and the physics timestep. The
+batch of 30 s trials is the session's shared ``closed_loop`` (tests/programs.py); the programs
+compiled here are the single-trial ones the comparisons need.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_legs.core import controller as ctl
+from mjx_legs.core import metrics, robots
+from mjx_legs.core import rollout as ro
+from tests.programs import LOOP_LEGS, LOOP_SETTINGS, T_AMP, TIMESTEP_TRIALS, run_rows
+
+N_LEGS = LOOP_LEGS
+SETTINGS = LOOP_SETTINGS
+TICKS_PER_S = 27
+
+
+def _theta(rec):
+    return -np.arctan2(rec.o[..., 1], rec.o[..., 0])
+
+
+@pytest.fixture(scope="module")
+def single(closed_loop):
+    """Each body variant's own single-trial program (no vmap, no RobotSet), run on the shared
+    batch's "adaptive" (default body) and "as_written" rows: {row: record}."""
+    out = {}
+    for name, body in (("adaptive", 0), ("as_written", 1)):
+        params, key = closed_loop["_rows"][name]
+        robot = robots.load_robot(N_LEGS, closed_loop["_robot"].members[body].body)
+        alone = jax.jit(ro.make_rollout(robot, SETTINGS))
+        out[name] = jax.device_get(alone(dataclasses.replace(params, body=jnp.float32(0)), key))
+    return out
+
+
+# --- Invariants -------------------------------------------------------------------------------
+
+
+def test_no_nan_over_30_s(closed_loop):
+    for name in ("adaptive", "none", "lift", "fix"):
+        rec, met = closed_loop[name]
+        for field in dataclasses.fields(rec):
+            assert np.all(np.isfinite(getattr(rec, field.name))), f"{name}: NaN in {field.name}"
+        assert not met["diverged"] and not met["fell"], name
+
+
+def test_vmap_equals_loop_of_single_trials(closed_loop, single):
+    """A batch axis and a RobotSet's stacked models do not change the physics: each row of the
+    batched body-variant program equals its body's own single-trial program."""
+    for name in ("adaptive", "as_written"):
+        rec, ref = single[name], closed_loop[name][0]
+        # Over the first 2 s (54 ticks) trajectories agree to float32 round-off; chaotic contact
+        # dynamics may amplify last-bit differences later, so the check stops there.
+        k = 2 * TICKS_PER_S
+        np.testing.assert_allclose(rec.pos[:k], ref.pos[:k], atol=1e-4, err_msg=f"{name} pos")
+        np.testing.assert_allclose(rec.o[:k], ref.o[:k], atol=1e-4, err_msg=f"{name} o")
+        np.testing.assert_allclose(rec.alpha[:k], ref.alpha[:k], atol=1e-6, err_msg=name)
+        # over the first 0.5 s, every signal to 1e-4 relative
+        k = TICKS_PER_S // 2
+        for f in ("pos", "o", "load", "feedback"):
+            np.testing.assert_allclose(
+                getattr(rec, f)[:k], getattr(ref, f)[:k], rtol=1e-4, atol=1e-5,
+                err_msg=f"{name}: {f}",
+            )  # fmt: skip
+
+
+def test_body_variants_differ_and_structure_changes_are_refused(closed_loop):
+    """The as-written body's lighter legs and position servos give another trajectory; a
+    RobotSet only stacks variants of one MJX structure."""
+    a, b = closed_loop["adaptive"][0], closed_loop["as_written"][0]
+    assert not np.allclose(a.pos[:TICKS_PER_S], b.pos[:TICKS_PER_S], atol=1e-3)
+    with pytest.raises(ValueError, match="one leg count"):
+        robots.RobotSet((robots.load_robot(4), robots.load_robot(6)))
+    from mujoco import mjx
+
+    with pytest.raises(ValueError, match="static MJX field"):
+        ro.stack_models([mjx.put_model(robots.load_robot(n).mj_model) for n in (4, 6)])
+
+
+def test_record_stride_subsamples_the_same_trajectory(closed_loop, single):
+    """record_every=3 keeps every third frame of the same trajectory (first second)."""
+    params, key = closed_loop["_rows"]["adaptive"]
+    robot = robots.load_robot(N_LEGS, closed_loop["_robot"].members[0].body)
+    settings = dataclasses.replace(SETTINGS, seconds=1.0, record_every=3)
+    third = jax.jit(ro.make_rollout(robot, settings))(
+        dataclasses.replace(params, body=jnp.float32(0)), key
+    )
+    every = single["adaptive"]
+    assert third.pos.shape == (9, 3)
+    # Different loop structure, same arithmetic: equal up to float32 round-off over 1 s.
+    np.testing.assert_allclose(third.pos, every.pos[2:27:3], atol=1e-4)
+    np.testing.assert_allclose(third.alpha, every.alpha[2:27:3], atol=1e-5)
+    np.testing.assert_array_equal(third.active, every.active[2:27:3])
+
+
+def test_alpha_is_finite_bounded_and_settles(closed_loop):
+    rec, _ = closed_loop["adaptive"]
+    p = ctl.default_params()
+    # e <= 1 + noise, so alpha can never exceed the steady state of a unit error by much.
+    bound = ctl.steady_state_alpha(1.5, p)
+    assert np.all(rec.alpha >= 0) and np.all(rec.alpha < bound)
+    per_second = rec.alpha.reshape(30, TICKS_PER_S, N_LEGS).mean(1)  # (s, L)
+    late_drift = np.abs(per_second[-5:].mean(0) - per_second[-10:-5].mean(0))
+    assert np.all(late_drift < 0.25 * per_second[-5:].mean(0)), "alpha still drifting"
+
+
+# --- The gait ---------------------------------------------------------------------------------
+
+
+def test_adaptive_legs_leave_phase_and_lock(closed_loop):
+    rec, met = closed_loop["adaptive"]
+    theta = _theta(rec)
+    # From the identical in-phase start, relative phases leave zero...
+    rel_end = np.angle(np.exp(1j * (theta[-81:, :1] - theta[-81:])))
+    assert np.max(np.abs(np.mean(rel_end, axis=0))) > np.radians(30)
+    # ...and lock into a (non-trivial) pattern that holds for 3 s.
+    assert np.isfinite(met["gait_time"]) and met["gait_time"] < 25.0
+    assert np.min(met["rel_strength_pre"]) > 0.9
+
+
+def _walks_forward(rec, met):
+    assert met["speed_end"] > 0.05, "forward speed over the last 3 s [m/s]"
+    assert rec.pos[-1, 0] - rec.pos[0, 0] > 1.0, "net forward displacement over 30 s [m]"
+
+
+def test_as_written_robot_walks_forward(closed_loop):
+    """The sign convention makes the as-written model walk forward once its gait forms."""
+    _walks_forward(*closed_loop["as_written"])
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the default model walks in either direction from trial to trial (REPORT.md: on 6 "
+    "legs 3 of 8 CPU trials walked forward); this trial does not",
+)
+def test_adaptive_robot_walks_forward(closed_loop):
+    _walks_forward(*closed_loop["adaptive"])
+
+
+def test_without_feedback_legs_stay_in_phase(closed_loop):
+    rec, met = closed_loop["none"]
+    np.testing.assert_array_equal(rec.alpha, 0.0)
+    # Identical controllers with no input stay identical, bit for bit.
+    np.testing.assert_array_equal(rec.o, np.broadcast_to(rec.o[:, :1], rec.o.shape))
+    assert not np.isfinite(met["gait_time"])
+    assert metrics.GAIT_CLASSES[int(met["gait_class_end"])] == "in_phase"
+
+
+@pytest.mark.parametrize("name", ["adaptive", "as_written"])
+def test_forward_model_expects_contact_when_foot_is_down(closed_loop, name):
+    rec, _ = closed_loop[name]
+    late = slice(10 * TICKS_PER_S, None)
+    g, c = rec.expected[late], rec.contact[late]
+    assert g[c].mean() > 0.7, "G is high while the foot is measured on the ground"
+    if name == "as_written":
+        # By the study's definition G is also 1 while a lifted leg is being lowered (the second
+        # half of swing), so it is high most of the cycle: with the as-written position servos
+        # it is not *less* likely with contact. The lab's velocity servos lag the command (time
+        # constant 2 / maxVel = 0.19 s), so a foot is still down when its lift starts: there
+        # G is lower with contact than without.
+        assert g[c].mean() >= g[~c].mean()
+
+
+def test_swing_moves_foot_forward_stance_backward(closed_loop):
+    rec, _ = closed_loop["adaptive"]
+    robot = closed_loop["_robot"]
+    late = slice(10 * TICKS_PER_S, None)
+    tc = rec.qpos[late][:, robot.members[0].leg_qpos_adr[:, 0]]  # (T, L) [rad], + = forward
+    dtc = np.diff(tc, axis=0)
+    c = rec.contact[late][1:]  # measured: the foot is on the ground
+    assert dtc[~c].mean() > 0, "TC moves the foot forward while it is in the air (swing)"
+    assert dtc[c].mean() < 0, "TC moves the foot backward while it is on the ground (stance)"
+
+
+# --- Amputation -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name, legs", [("lift", "L1,R2"), ("fix", "L3")])
+def test_disabled_legs_freeze(closed_loop, name, legs):
+    rec, met = closed_loop[name]
+    robot = closed_loop["_robot"]
+    idx = list(robots.parse_legs(legs, N_LEGS))
+    after = SETTINGS.record_times() >= T_AMP
+    first = np.argmax(after)
+    assert not rec.active[after][:, idx].any() and rec.active[~after].all()
+    # Frozen learner: alpha constant from the amputation on.
+    a = rec.alpha[after][:, idx]
+    np.testing.assert_array_equal(a, np.broadcast_to(rec.alpha[first][idx], a.shape))
+    # Frozen controller state: the CPG output does not move.
+    o = rec.o[after][:, idx]
+    np.testing.assert_array_equal(o, np.broadcast_to(rec.o[first][idx], o.shape))
+    q = rec.qpos[:, robot.members[0].leg_qpos_adr[idx]]  # (T, k, 3)
+    settle = first + TICKS_PER_S  # one second for the servos to reach the posture
+    if name == "lift":
+        want = ctl.command_to_angle(jnp.asarray(ro.LIFT_COMMAND), robot.members[0].joint_ranges)
+        np.testing.assert_allclose(q[settle:], np.broadcast_to(want, q[settle:].shape), atol=0.1)
+        # A lifted foot stays clear of the ground (it may brush it when the body rolls
+        # toward the missing legs).
+        touching = rec.contact[settle:, idx].mean()
+        assert touching < 0.05, f"lifted feet touch the ground {touching:.1%} of the time"
+    else:
+        # Fixed in place: the joints hold still within the servo's compliance under load. The
+        # lab's velocity servo yields until power tanh(|e|) carries the load: a 10-20 N m stance
+        # torque on its 163 N m gives |e| <= atanh(0.12) x half the 150-degree range = 0.16
+        # rad, so the joint's range of motion stays within twice that, 0.32 rad.
+        assert np.ptp(q[settle:], axis=0).max() < 0.32
+    # The remaining legs still run and their learners keep adapting.
+    rest = [i for i in range(N_LEGS) if i not in idx]
+    assert np.ptp(rec.alpha[after][:, rest], axis=0).min() > 0
+    assert np.isfinite(met["speed_end"])
+
+
+# --- The physics timestep ---------------------------------------------------------------------
+# The default is 8 physics substeps per 1/27 s controller tick (dt = 4.63 ms). The default
+# model's soft foot contacts and velocity servos converge slowly in dt: gait formation and the
+# duty factor agree between 8 and 16 substeps within the tolerances below; the speed does not
+# (REPORT.md: not converged, an open numerical issue), so it is not asserted.
+FORMED_TOL_S = 1.5  # [s] median gait-formed time, 8 vs 16 substeps
+DUTY_TOL = 0.1  # mean duty factor, 8 vs 16 substeps
+
+
+@pytest.fixture(scope="module")
+def default_and_fine(closed_loop):
+    """Metrics of the timestep rows at the default substeps (the shared batch) and at twice."""
+    names = [f"timestep-{i}" for i in range(TIMESTEP_TRIALS)]
+    fine_settings = dataclasses.replace(SETTINGS, substeps=2 * SETTINGS.substeps)
+    fine = run_rows(closed_loop["_robot"], fine_settings,
+                    {n: closed_loop["_rows"][n] for n in names})  # fmt: skip
+    stack = lambda runs: {k: np.stack([runs[n][1][k] for n in names]) for k in runs[names[0]][1]}  # noqa: E731
+    return stack(closed_loop), stack(fine)
+
+
+def test_default_timestep():
+    assert ro.Settings.substeps == 8
+    assert ro.Settings().timestep == pytest.approx(1 / 216)
+
+
+@pytest.mark.slow
+def test_gait_forms_at_the_same_time_with_half_the_timestep(default_and_fine):
+    default, fine = default_and_fine
+    assert np.isfinite(default["gait_time"]).all() and np.isfinite(fine["gait_time"]).all()
+    diff = abs(np.median(default["gait_time"]) - np.median(fine["gait_time"]))
+    assert diff <= FORMED_TOL_S, (default["gait_time"], fine["gait_time"])
+
+
+@pytest.mark.slow
+def test_duty_factor_is_the_same_with_half_the_timestep(default_and_fine):
+    default, fine = default_and_fine
+    diff = abs(default["duty_end"].mean() - fine["duty_end"].mean())
+    assert diff <= DUTY_TOL, (default["duty_end"].mean(1), fine["duty_end"].mean(1))

@@ -1,0 +1,63 @@
+"""mjx_legs.study.compile: the study program, its record size, isolation of trials in a tile,
+and the XLA CPU batch-size property the engine's fixed tile guards against."""
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_legs.core import robots
+from mjx_legs.study import compile as cp
+from mjx_legs.study import plan as pl
+from mjx_legs.study import store
+from mjx_legs.study import table as tb
+from tests.programs import ENGINE_STUDY as STUDY
+from tests.programs import ENGINE_TILE as TILE
+from tests.programs import ENGINE_TRIALS as N
+from tests.programs import run_engine as run
+from tests.study.test_run import assert_same_results
+
+
+def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
+    robot, settings = robots.load_robot(4), STUDY.settings()
+    table = tb.expand(STUDY, 4)
+    friction, noise = table.friction.copy(), table.noise_std.copy()
+    friction[1], noise[2] = np.nan, np.nan  # trial 1 shares a tile with 0, trial 2 with 3
+    bad = table.replace(friction=friction, noise_std=noise)
+    devices = jax.local_devices()[:1]
+    exe = cp.compile_program(robot, settings, table, TILE, devices, "device")
+    plan = pl.Plan(N, TILE, 1, N)
+    index = np.arange(4)
+    clean = cp.run_trials(exe, table, index, plan, devices, series=index)
+    poisoned = cp.run_trials(exe, bad, index, plan, devices, series=index)
+    assert poisoned["m.diverged"].tolist() == [False, True, True, False]
+    assert not clean["m.diverged"].any()
+    assert np.isnan(poisoned["s.pos"][1]).any() and np.isnan(poisoned["s.o"][2]).any()
+    for name, value in clean.items():  # metrics and time series
+        for row in (0, 3):
+            assert value[row].tobytes() == poisoned[name][row].tobytes(), f"{name}[{row}]"
+
+
+def test_record_size_formula_matches_the_record():
+    robot, settings = robots.load_robot(4), STUDY.settings()
+    table = tb.expand(STUDY, 4)
+    shapes = jax.eval_shape(
+        cp.program(robot, settings),
+        *cp._args(table, np.arange(1)),
+    )
+    record = shapes[1]
+    size = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(record))
+    assert size == pl.record_bytes(4, settings)
+
+
+@pytest.mark.slow
+def test_xla_cpu_batch_sizes_2_3_5_give_identical_bits(engine_reference, tmp_path):
+    """Documents an XLA CPU property the engine does NOT rely on (it fixes the tile instead).
+
+    Measured here (jax 0.11.2, 2-core CPU): batches 2..7 gave per-trial bits identical to each
+    other; batches 1, 8, 9 and 10 each gave different ones (last-bit, ~1e-7 differences). If
+    this test fails after an upgrade, only the tile-independence of results changed.
+    """
+    for tile in (3, 5):
+        ds = store.load(run(tmp_path / str(tile), tile=tile))
+        assert ds.attrs["tile"] == tile
+        assert_same_results(ds, engine_reference)

@@ -1,0 +1,265 @@
+"""mjx_legs.study.run: small studies end to end on CPU, chunking, resume, reuse of finished
+results, several studies in one program, and device- and process-count invariance.
+
+In-process tests share the session's engine program (tests/programs.py: 4 legs, 1 s, tile 2).
+Tests marked slow run studies in subprocesses (forced host devices, two jax.distributed
+processes), which compile their own programs and share a JAX_COMPILATION_CACHE_DIR.
+"""
+
+import dataclasses
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from mjx_legs.core import robots
+from mjx_legs.study import compile as cp
+from mjx_legs.study import executables, store
+from mjx_legs.study import run as runner
+from mjx_legs.study import spec as st
+from tests.programs import ENGINE_STUDY as STUDY
+from tests.programs import ENGINE_TILE as TILE
+from tests.programs import ENGINE_TRIALS as N
+from tests.programs import run_engine as run
+
+WORKER = pathlib.Path(__file__).resolve().parent / "engine_worker.py"
+DEVICES = 2  # forced host devices of the multi-device subprocesses
+
+
+def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
+    """Every coordinate and variable bit for bit; global attributes name the run and may differ."""
+    a, b = a.copy(), b.copy()
+    a.attrs, b.attrs = {}, {}
+    xr.testing.assert_identical(a, b)
+    for name, var in a.variables.items():
+        x, y = np.ascontiguousarray(var.values), np.ascontiguousarray(b[name].values)
+        if x.dtype.kind == "f":
+            assert x.tobytes() == y.tobytes(), f"{name}: not bit-identical"
+
+
+@pytest.fixture(scope="module")
+def reference(engine_reference):
+    return engine_reference
+
+
+@pytest.fixture(scope="module")
+def cache_env(tmp_path_factory):
+    """Environment of the subprocesses: CPU, a shared compilation cache."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(tmp_path_factory.mktemp("jax_cache")))
+    return env
+
+
+def test_small_study_end_to_end(reference):
+    ds = reference
+    assert dict(ds.sizes) == {
+        "trial": N,
+        "leg": 4,
+        "leg2": 4,
+        "series": 3,
+        "time": 27,
+        "xyz": 3,
+        "neuron": 2,
+    }
+    assert ds.series.values.tolist() == [0, 3, 5]  # first trial of each group
+    assert ds.group.values.tolist() == ["intact"] * 3 + ["amp"] * 2 + ["fixed"]
+    assert ds.pattern.values[5] == "L1" and ds.disabled.values[5].tolist() == [1, 0, 0, 0]
+    assert (ds.n_amputated.values[:3] == 0).all() and ds.amputation_time.values[3] == 0.5
+    for name in ("speed_pre", "speed_end", "gait_time", "readapt_time", "fell", "diverged"):
+        assert ds[name].dims == ("trial",), name
+    assert ds.alpha_end.dims == ("trial", "leg") and ds.rel_phase_end.dims[-1] == "leg2"
+    assert not ds.diverged.any() and np.isfinite(ds.speed_end).all()
+    assert np.isnan(ds.readapt_time.values[:3]).all()
+    # the fixed-alpha trial keeps alpha = 0.05; disabled legs are inactive after 0.5 s
+    np.testing.assert_allclose(ds.alpha.sel(series=5).values, 0.05, rtol=1e-6)
+    active = ds.active.sel(series=5, leg="L1").values
+    assert active[ds.time.values < 0.49].all() and not active[ds.time.values > 0.51].any()
+    assert ds.contact.dtype == bool and ds.pos.dims == ("series", "time", "xyz")
+    a = ds.attrs
+    assert st.loads(a["study"], fmt="json") == STUDY
+    assert a["n_legs"] == 4 and a["tile"] == TILE and a["chunk_size"] == TILE
+    assert a["model_hash"] == robots.load_robot(4).model_hash and a["platform"] == "cpu"
+    for key in ("git_commit", "jax_version", "mujoco_version", "device_kind", "run_key"):
+        assert a[key], key
+    # this run's wall time: waiting for the program, then every chunk
+    assert a["chunks_run"] == N // TILE and a["run_s"] > 0 and a["compile_wait_s"] >= 0
+    assert a["wall_s"] == pytest.approx(a["compile_wait_s"] + a["run_s"])
+
+
+def test_chunk_size_invariance(reference, tmp_path):
+    for given, used in ((3, 4), (6, 6), (1, 2)):  # chunk sizes are rounded to whole tiles
+        ds = store.load(run(tmp_path / str(given), chunk_size=given))
+        assert ds.attrs["chunk_size"] == used
+        assert_same_results(ds, reference)
+
+
+def test_chunks_without_saved_series(tmp_path):
+    """Only the first chunk holds a saved series here; the others lack the series arrays."""
+    study = dataclasses.replace(STUDY, groups=STUDY.groups[:1])
+    ds = store.load(run(tmp_path, study=study, chunk_size=2))
+    assert ds.series.values.tolist() == [0] and ds.sizes["trial"] == 3
+
+
+class Killed(Exception):
+    pass
+
+
+def test_resume_after_interruption(reference, tmp_path):
+    def kill_after_chunk_1(n_legs, chunk):
+        if chunk == 1:
+            raise Killed
+
+    with pytest.raises(Killed):
+        run(tmp_path, on_chunk=kill_after_chunk_1)
+    chunks = sorted(p.name for p in store.chunk_dir(tmp_path, "e2e", 4).iterdir())
+    assert [c[:11] for c in chunks] == ["chunk-00000", "chunk-00001"]
+    assert not store.result_path(tmp_path, "e2e", 4).exists()
+    ran = []
+    path = run(tmp_path, on_chunk=lambda n, c: ran.append(c))
+    assert ran == [2]  # finished chunks were skipped
+    assert_same_results(store.load(path), reference)
+    assert store.load(path).attrs["chunks_run"] == 1  # the resumed process's share
+    assert not store.chunk_dir(tmp_path, "e2e", 4).exists()
+
+
+def test_deleted_chunk_is_recomputed_alone(reference, tmp_path):
+    path = run(tmp_path, keep_chunks=True)
+    (chunk1,) = store.chunk_dir(tmp_path, "e2e", 4).glob("chunk-00001-*.npz")
+    chunk1.unlink()
+    path.unlink()
+    ran = []
+    run(tmp_path, keep_chunks=True, on_chunk=lambda n, c: ran.append(c))
+    assert ran == [1]
+    assert_same_results(store.load(path), reference)
+
+
+def test_no_series_saved(reference, tmp_path):
+    ds = store.load(run(tmp_path, study=dataclasses.replace(STUDY, save_series=0)))
+    assert ds.sizes["series"] == 0 and "alpha" not in ds
+    xr.testing.assert_identical(ds.speed_end, reference.speed_end)
+
+
+def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, monkeypatch):
+    path = run(tmp_path, keep_chunks=True)
+    with monkeypatch.context() as m:
+        m.setattr(cp, "compile_program", lambda *a: pytest.fail("recompiled a finished study"))
+        assert run(tmp_path) == path
+    groups = (st.Group(name="intact", trials=3, noise_std=0.2),) + STUDY.groups[1:]
+    changed = dataclasses.replace(STUDY, groups=groups)
+    ran = []
+    run(tmp_path, study=changed, keep_chunks=True, on_chunk=lambda n, c: ran.append(c))
+    assert ran == [0, 1, 2]  # no stale chunk reused
+    new = store.load(path)
+    assert not np.array_equal(new.pos.sel(series=0), reference.pos.sel(series=0))
+    # other groups' trials keep their keys (global index) and parameters: unchanged bits
+    other = {"trial": slice(3, None)}
+    np.testing.assert_array_equal(new.speed_end[other], reference.speed_end[other])
+
+
+def test_studies_run_together_give_each_study_its_separate_results(reference, tmp_path):
+    """run_studies: two studies as one table per robot; each file as if it ran alone (on CPU
+    the bits of a trial do not depend on its tile's other trials, module docstring)."""
+    other = dataclasses.replace(STUDY, name="other", seed=7, save_series=2, groups=STUDY.groups[:2])
+    alone = store.load(run(tmp_path / "alone", study=other))
+    ran = []
+    paths = runner.run_studies([STUDY, other], tmp_path / "together", tile=TILE,
+                               progress=False, on_chunk=lambda n, c: ran.append(c))  # fmt: skip
+    assert ran == list(range(6))  # one table of 6 + 5 trials: 6 tiles of 2, one chunk each
+    first, second = store.load(paths["e2e"][4]), store.load(paths["other"][4])
+    assert_same_results(first, reference)
+    assert_same_results(second, alone)
+    assert first.attrs["run_together"] == second.attrs["run_together"] == "e2e+other"
+    assert first.attrs["run_key"] == second.attrs["run_key"] != alone.attrs["run_key"]
+    assert not (tmp_path / "together" / "e2e+other-legs4.chunks").exists()
+
+
+def test_studies_run_together_must_share_settings(monkeypatch):
+    monkeypatch.setattr(cp, "compile_program", lambda *a: pytest.fail("compiled"))
+    longer = dataclasses.replace(STUDY, name="longer", seconds=2.0)
+    with pytest.raises(st.StudyError, match="settings"):
+        runner.run_studies([STUDY, longer], "/nonexistent/never-written")
+    with pytest.raises(st.StudyError, match="distinct names"):
+        runner.run_studies([STUDY, STUDY], "/nonexistent/never-written")
+
+
+def _worker(args, env, timeout=900) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, str(WORKER), *map(str, args)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _finish(proc, timeout=900) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out[-4000:]
+    return out
+
+
+def _spec_file(tmp_path) -> pathlib.Path:
+    spec = tmp_path / "e2e.json"
+    spec.write_text(st.to_json(STUDY))
+    return spec
+
+
+@pytest.mark.slow
+def test_device_count_invariance(reference, tmp_path, cache_env):
+    """DEVICES devices give the bits of 1; so does a second process that loads the per-device
+    executables from the executables store (each onto its own device)."""
+    env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={DEVICES}")
+    env[executables.ENV] = str(tmp_path / "executables")
+    for name, program in (("out", "compiled"), ("again", "store")):
+        out = _finish(_worker([_spec_file(tmp_path), tmp_path / name, "--tile", TILE], env))
+        assert f"devices {DEVICES}" in out
+        ds = store.load(store.result_path(tmp_path / name, "e2e", 4))
+        assert ds.attrs["n_devices"] == DEVICES and ds.attrs["chunk_size"] == DEVICES * TILE
+        assert ds.attrs["program"] == program
+        assert_same_results(ds, reference)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_distributed_processes_equal_one(reference, tmp_path, cache_env):
+    spec, out, port = _spec_file(tmp_path), tmp_path / "out", _free_port()
+    common = [spec, out, "--tile", TILE, "--chunk-size", 2, "--processes", 2, "--port", port]
+    procs = [_worker(common + ["--process", i], cache_env) for i in (0, 1)]
+    logs = [_finish(p) for p in procs]
+    ran = [
+        [int(line.split()[2]) for line in log.splitlines() if line.startswith("ran ")]
+        for log in logs
+    ]
+    assert ran == [[0, 2], [1]]  # chunk i on process i % 2
+    ds = store.load(store.result_path(out, "e2e", 4))
+    assert ds.attrs["n_processes"] == 2
+    assert_same_results(ds, reference)
+
+
+@pytest.mark.slow
+def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_env):
+    """placement="spmd" (jit over a NamedSharding "trials" mesh, the model closed over).
+
+    Runs on DEVICES forced CPU devices; its bits differ from the single-device program in the last
+    place (to 1e-4 after 1 s); flags and classes agree.
+    """
+    env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={DEVICES}")
+    args = [_spec_file(tmp_path), tmp_path / "out", "--tile", TILE, "--placement", "spmd"]
+    assert f"devices {DEVICES}" in _finish(_worker(args, env))
+    ds = store.load(store.result_path(tmp_path / "out", "e2e", 4), lazy=False)
+    assert ds.attrs["placement"] == "spmd"
+    for name, var in ds.data_vars.items():
+        if var.dtype.kind == "f":
+            np.testing.assert_allclose(var, reference[name], atol=1e-4, err_msg=name)
+        else:
+            np.testing.assert_array_equal(var, reference[name], err_msg=name)
