@@ -5,8 +5,8 @@ stepped by ``mujoco.mj_step`` in float64, one ``MjData`` per trial, spread over 
 ``ThreadPoolExecutor`` (``mj_step`` releases the GIL, so the threads run the physics in
 parallel), or over processes (:func:`run_peer_processes`, for hosts with many cores, where the
 threads' per-tick Python work queues for the GIL). The per-leg controller of
-:mod:`mjx_legs.core.controller` is re-implemented here in plain numpy, vectorized over trials x
-legs.
+:mod:`mjx_legs.core.controller` runs as its numpy reference (``tests/reference.py``, the one the
+controller's tests check it against), vectorized over trials x legs.
 Each thread owns a contiguous chunk of trials and runs it through the whole horizon (physics of
 each trial, then one numpy controller call for the chunk), so threads never wait for each other
 at a tick and one thread's numpy work overlaps the others' physics.
@@ -44,11 +44,18 @@ import jax
 import mujoco
 import numpy as np
 
-from mjx_legs.core import controller as ctl
 from mjx_legs.core import rollout as rl
 from mjx_legs.core import sensing as sn
 from mjx_legs.core.robots import Robot
 from mjx_legs.core.robots import load_robot as _load_robot
+from tests.reference import (
+    NpControllerParams,
+    NpLegState,
+    np_command_to_angle,
+    np_init_state,
+    np_leg_step,
+    np_motor_commands,
+)
 
 # The C engine keeps MuJoCo's own mass-matrix choice ("auto": sparse from nv >= 60), whatever
 # the MJX settings say: for the C engine it is the faster layout of the 20-legged model
@@ -78,109 +85,6 @@ def host_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
-
-
-# ------------------------------------------------------------------------------------------
-# The per-leg controller in numpy, vectorized: every array is (N, L) or (N, L, 2)
-# ------------------------------------------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class NpControllerParams:
-    """:class:`mjx_legs.core.controller.ControllerParams` as Python floats (shared by trials)."""
-
-    a_slow: float
-    a_fast: float
-    b_slow: float
-    b_fast: float
-    gamma: float
-    learn: float
-    alpha_fixed: float
-    signed_error: float
-    mi: float
-    lift_sign: float
-
-    @classmethod
-    def of(cls, p: ctl.ControllerParams) -> NpControllerParams:
-        names = [f.name for f in dataclasses.fields(cls)]
-        return cls(**{n: float(np.asarray(getattr(p, n))) for n in names})
-
-
-@dataclasses.dataclass
-class NpLegState:
-    """Controller state of N trials x L legs (float64), fields as in ``ctl.LegState``.
-
-    a, o: (N, L, 2); psi, ctr_cmd, f_pred, d_fast, d_slow: (N, L).
-    """
-
-    a: np.ndarray
-    o: np.ndarray
-    psi: np.ndarray
-    ctr_cmd: np.ndarray
-    f_pred: np.ndarray
-    d_fast: np.ndarray
-    d_slow: np.ndarray
-
-
-def np_motor_commands(
-    o: np.ndarray, psi_prev: np.ndarray, lift_sign: float = 1.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """``ctl.motor_commands``: o (..., 2), psi_prev (...) -> psi (...), commands (..., 3)."""
-    psi = (1.0 - ctl.PSI_SMOOTHING) * o[..., 0] + ctl.PSI_SMOOTHING * psi_prev
-    tc = lift_sign * ctl.TC_GAIN * np.sin(ctl.TC_FREQ * psi)
-    o2 = lift_sign * o[..., 1]
-    y = np.where(o2 > 0.0, np.sin(o2), -1.0)
-    return psi, np.stack([tc, ctl.CTR_GAIN * y, ctl.FTI_GAIN * y], axis=-1)
-
-
-def np_command_to_angle(cmd: np.ndarray, ranges: np.ndarray) -> np.ndarray:
-    """``ctl.command_to_angle``: commands (..., 3) in [-1, 1] -> targets (..., 3) [rad]."""
-    lo, hi = ranges[:, 0], ranges[:, 1]
-    return lo + (np.clip(cmd, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
-
-
-def np_init_state(n_trials: int, n_legs: int) -> NpLegState:
-    """``ctl.init_leg_state`` for every leg of every trial: o = 0, alpha = 0, F' = 1."""
-    shape = (n_trials, n_legs)
-    o = np.zeros(shape + (2,))
-    psi, cmd = np_motor_commands(o, np.zeros(shape))
-    return NpLegState(
-        a=o.copy(),
-        o=o,
-        psi=psi,
-        ctr_cmd=cmd[..., 1],
-        f_pred=np.ones(shape),
-        d_fast=np.zeros(shape),
-        d_slow=np.zeros(shape),
-    )
-
-
-def np_leg_step(
-    s: NpLegState, load: np.ndarray, p: NpControllerParams
-) -> tuple[NpLegState, np.ndarray, dict[str, np.ndarray]]:
-    """``ctl.leg_step`` for all legs of all trials at once; load (N, L) is F(t).
-
-    Returns (state at t + 1, commands (N, L, 3), signals alpha, error, expected (N, L) each).
-    """
-    alpha = np.where(p.learn > 0.5, s.d_fast + s.d_slow, p.alpha_fixed)
-    e = np.where(p.signed_error > 0.5, load - s.f_pred, np.abs(s.f_pred - load))
-    # CPG: a(t+1) = W o(t) + bias + alpha S(t), S = (-F cos a1, -F sin a2)
-    w = ctl.W_CROSS_BASE + p.mi
-    o1, o2 = s.o[..., 0], s.o[..., 1]
-    a1 = ctl.W_SELF * o1 + w * o2 + ctl.CPG_BIAS + alpha * (-load * np.cos(s.a[..., 0]))
-    a2 = -w * o1 + ctl.W_SELF * o2 + ctl.CPG_BIAS + alpha * (-load * np.sin(s.a[..., 1]))
-    a = np.stack([a1, a2], axis=-1)
-    o = np.tanh(a)
-    psi, cmd = np_motor_commands(o, s.psi, p.lift_sign)
-    # Forward model, from the efference copy of the CTr command just issued.
-    g = np.where(cmd[..., 1] <= s.ctr_cmd, 1.0, 0.0)
-    f_pred = p.gamma * g + (1.0 - p.gamma) * s.f_pred
-    d_fast = p.a_fast * s.d_fast + p.b_fast * e
-    d_slow = p.a_slow * s.d_slow + p.b_slow * e
-    new = NpLegState(
-        a=a, o=o, psi=psi, ctr_cmd=cmd[..., 1], f_pred=f_pred, d_fast=d_fast, d_slow=d_slow
-    )
-    return new, cmd, dict(alpha=alpha, error=e, expected=g)
 
 
 # ------------------------------------------------------------------------------------------
@@ -321,7 +225,7 @@ def run_peer(
             noise = np.stack([r.standard_normal(n_legs) for r in rngs]) if noise_std else 0.0
             load = clean + noise_std * noise
             # 3. control, one independent controller per leg
-            new_legs, cmd, sig = np_leg_step(legs, load, p)
+            new_legs, cmd, sig = np_leg_step(legs, load, load, p)
             active = ~(disabled & (t >= amputation_time))  # (L,)
             legs = NpLegState(
                 **{

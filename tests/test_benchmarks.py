@@ -197,44 +197,6 @@ def test_peer_workers_are_checked():
     assert "fibers" in err.getvalue() and "processes" in err.getvalue()
 
 
-def test_numpy_controller_matches_controller():
-    """cpu_peer's vectorized numpy controller against mjx_legs.controller.leg_step, leg by leg."""
-    rng = np.random.default_rng(0)
-    for cp in (ctl.default_params(), ctl.mode_params("fixed", alpha_fixed=0.3)):
-        n, legs = 3, LEGS
-        s = cpu_peer.NpLegState(
-            a=rng.normal(size=(n, legs, 2)),
-            o=rng.uniform(-1, 1, (n, legs, 2)),
-            psi=rng.uniform(-1, 1, (n, legs)),
-            ctr_cmd=rng.uniform(-0.4, 0.4, (n, legs)),
-            f_pred=rng.uniform(0, 1, (n, legs)),
-            d_fast=rng.uniform(0, 0.05, (n, legs)),
-            d_slow=rng.uniform(0, 0.05, (n, legs)),
-        )
-        load = rng.uniform(-0.2, 1.2, (n, legs))
-        new, cmd, sig = cpu_peer.np_leg_step(s, load, cpu_peer.NpControllerParams.of(cp))
-        step = jax.jit(ctl.leg_step)
-        for i in range(n):
-            for j in range(legs):
-                st = ctl.LegState(
-                    **{f.name: getattr(s, f.name)[i, j] for f in dataclasses.fields(ctl.LegState)}
-                )
-                jnew, jcmd, jsig = step(st, load[i, j], load[i, j], cp)
-                np.testing.assert_allclose(jcmd, cmd[i, j], rtol=1e-5, atol=1e-6, err_msg="cmd")
-                for f in dataclasses.fields(ctl.LegState):
-                    np.testing.assert_allclose(
-                        getattr(jnew, f.name),
-                        getattr(new, f.name)[i, j],
-                        rtol=1e-5,
-                        atol=1e-6,
-                        err_msg=f.name,
-                    )
-                for k in ("alpha", "error", "expected"):
-                    np.testing.assert_allclose(
-                        getattr(jsig, k), sig[k][i, j], rtol=1e-5, atol=1e-6, err_msg=k
-                    )
-
-
 def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
     """An XLA resource-exhausted error becomes an "oom" row; larger batches are not tried."""
 

@@ -22,7 +22,7 @@ import numpy as np
 CONTROL_HZ = 27.0  # docs/model.md §1
 # Modulatory input calibrated so that the free-running CPG (F = 0, bias 0.01) has a period of
 # 27 / 1.4 = 19.29 controller steps, i.e. 1.4 Hz at 27 Hz (bisection on the numpy reference;
-# tests/test_controller.py checks the frequency to 2 %).
+# tests/core/test_controller.py checks the frequency to 2 %).
 MI = 0.34753
 W_SELF = 1.4
 W_CROSS_BASE = 0.18

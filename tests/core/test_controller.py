@@ -1,4 +1,5 @@
-"""Each controller equation (model.md §1) against a plain numpy reference, and its invariants."""
+"""Each controller equation (model.md §1) against the numpy reference (tests/reference.py),
+one leg and trials x legs at once, and the controller's invariants."""
 
 import dataclasses
 
@@ -8,26 +9,21 @@ import numpy as np
 import pytest
 
 from mjx_legs.core import controller as ctl
+from tests import reference
 
 RNG = np.random.default_rng(0)
 TOL = dict(rtol=1e-5, atol=1e-6)
 
 
-# --- numpy references, written straight from model.md §1 ----------------------------------------
-
-
-def np_cpg(a, o, alpha, F, mi=ctl.MI):
-    w = 0.18 + mi
-    s1, s2 = -F * np.cos(a[0]), -F * np.sin(a[1])
-    a1 = 1.4 * o[0] + w * o[1] + 0.01 + alpha * s1
-    a2 = -w * o[0] + 1.4 * o[1] + 0.01 + alpha * s2
-    return np.array([a1, a2]), np.tanh([a1, a2])
-
-
-def np_post(o, psi_prev):
-    psi = 0.9 * o[0] + 0.1 * psi_prev
-    y = np.sin(o[1]) if o[1] > 0 else -1.0
-    return psi, np.array([0.7 * np.sin(1.5 * psi), 0.4 * y, 0.2 * y])
+def test_reference_defaults_and_start_are_the_controllers():
+    """The reference's parameters default to the controller's, and both start legs alike."""
+    assert reference.NpControllerParams() == reference.NpControllerParams.of(ctl.default_params())
+    start, ref = ctl.init_leg_state(), reference.np_init_state()
+    for f in dataclasses.fields(ctl.LegState):
+        np.testing.assert_allclose(getattr(start, f.name), getattr(ref, f.name), **TOL)
+    legs = reference.np_init_state(3, 4)  # trials x legs: every leg starts the same
+    assert legs.o.shape == (3, 4, 2) and legs.f_pred.shape == (3, 4)
+    np.testing.assert_array_equal(legs.ctr_cmd, ref.ctr_cmd)
 
 
 def test_cpg_step_matches_numpy():
@@ -35,7 +31,7 @@ def test_cpg_step_matches_numpy():
         a, o = RNG.normal(size=2), RNG.uniform(-1, 1, 2)
         alpha, F = RNG.uniform(0, 1), RNG.uniform(0, 1.2)
         ja, jo = jax.jit(ctl.cpg_step)(jnp.asarray(a), jnp.asarray(o), alpha, F)
-        ra, ro = np_cpg(a, o, alpha, F)
+        ra, ro = reference.np_cpg_step(a, o, alpha, F)
         np.testing.assert_allclose(ja, ra, **TOL, err_msg="a(t+1)")
         np.testing.assert_allclose(jo, ro, **TOL, err_msg="o(t+1)")
 
@@ -44,7 +40,7 @@ def test_motor_commands_match_numpy():
     for _ in range(50):
         o, psi = RNG.uniform(-1, 1, 2), RNG.uniform(-1, 1)
         jpsi, jcmd = jax.jit(ctl.motor_commands)(jnp.asarray(o), psi)
-        rpsi, rcmd = np_post(o, psi)
+        rpsi, rcmd = reference.np_motor_commands(o, psi)
         np.testing.assert_allclose(jpsi, rpsi, **TOL, err_msg="psi")
         np.testing.assert_allclose(jcmd, rcmd, **TOL, err_msg="TC, CTr, FTi")
 
@@ -77,33 +73,65 @@ def test_expected_contact_is_high_while_lowering_or_holding():
     assert ctl.expected_contact(0.3, 0.1) == 0.0  # lifting
 
 
-def np_leg_step(state, feedback, F, p):
-    """A whole tick in numpy (docs/model.md §1.5): ``feedback`` drives the CPG, ``F`` the error."""
-    a, o, psi, ctr, fp, df, ds = state
-    alpha = df + ds if p.learn > 0.5 else p.alpha_fixed
-    e = abs(fp - F)
-    a, o = np_cpg(a, o, alpha, feedback)
-    psi, cmd = np_post(o, psi)
-    g = float(cmd[1] <= ctr)
-    fp = p.gamma * g + (1 - p.gamma) * fp
-    df, ds = p.a_fast * df + p.b_fast * e, p.a_slow * ds + p.b_slow * e
-    return (a, o, psi, cmd[1], fp, df, ds), cmd, alpha
-
-
 def test_leg_step_trajectory_matches_numpy():
     p = ctl.default_params()
     state = ctl.init_leg_state()
-    ref = tuple(np.asarray(x, np.float64) for x in dataclasses.astuple(state))
+    ref = reference.NpLegState(
+        **{
+            f.name: np.asarray(getattr(state, f.name), np.float64)
+            for f in dataclasses.fields(state)
+        }
+    )
+    np_p = reference.NpControllerParams.of(p)
     step = jax.jit(ctl.leg_step)
     for _ in range(200):
         # The CPG's feedback and the error's load differ (lab sensing: -0.5 in the air).
         F = RNG.uniform(0, 1)
         fb = 3 * F - 0.5
         state, cmd, sig = step(state, jnp.float32(fb), jnp.float32(F), p)
-        ref, rcmd, ralpha = np_leg_step(ref, fb, F, p)
+        ref, rcmd, rsig = reference.np_leg_step(ref, fb, F, np_p)
         np.testing.assert_allclose(cmd, rcmd, rtol=1e-4, atol=1e-4, err_msg="commands")
-        np.testing.assert_allclose(sig.alpha, ralpha, rtol=1e-4, atol=1e-6, err_msg="alpha")
-    np.testing.assert_allclose(state.d_slow, ref[6], rtol=1e-3, err_msg="Ds after 200 ticks")
+        np.testing.assert_allclose(sig.alpha, rsig["alpha"], rtol=1e-4, atol=1e-6, err_msg="alpha")
+    np.testing.assert_allclose(state.d_slow, ref.d_slow, rtol=1e-3, err_msg="Ds after 200 ticks")
+
+
+def test_numpy_controller_matches_controller():
+    """The reference vectorized over trials x legs (as the C-engine peer runs it) against
+    ctl.leg_step, leg by leg."""
+    rng = np.random.default_rng(0)
+    for cp in (ctl.default_params(), ctl.mode_params("fixed", alpha_fixed=0.3)):
+        n, legs = 3, 4
+        s = reference.NpLegState(
+            a=rng.normal(size=(n, legs, 2)),
+            o=rng.uniform(-1, 1, (n, legs, 2)),
+            psi=rng.uniform(-1, 1, (n, legs)),
+            ctr_cmd=rng.uniform(-0.4, 0.4, (n, legs)),
+            f_pred=rng.uniform(0, 1, (n, legs)),
+            d_fast=rng.uniform(0, 0.05, (n, legs)),
+            d_slow=rng.uniform(0, 0.05, (n, legs)),
+        )
+        load = rng.uniform(-0.2, 1.2, (n, legs))
+        new, cmd, sig = reference.np_leg_step(s, load, load, reference.NpControllerParams.of(cp))
+        step = jax.jit(ctl.leg_step)
+        for i in range(n):
+            for j in range(legs):
+                st = ctl.LegState(
+                    **{f.name: getattr(s, f.name)[i, j] for f in dataclasses.fields(ctl.LegState)}
+                )
+                jnew, jcmd, jsig = step(st, load[i, j], load[i, j], cp)
+                np.testing.assert_allclose(jcmd, cmd[i, j], rtol=1e-5, atol=1e-6, err_msg="cmd")
+                for f in dataclasses.fields(ctl.LegState):
+                    np.testing.assert_allclose(
+                        getattr(jnew, f.name),
+                        getattr(new, f.name)[i, j],
+                        rtol=1e-5,
+                        atol=1e-6,
+                        err_msg=f.name,
+                    )
+                for k in ("alpha", "error", "expected"):
+                    np.testing.assert_allclose(
+                        getattr(jsig, k), sig[k][i, j], rtol=1e-5, atol=1e-6, err_msg=k
+                    )
 
 
 def free_run_phase(mi, steps):

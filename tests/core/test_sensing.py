@@ -1,4 +1,4 @@
-"""Foot-load sensing (mjx_legs.sensing) against plain numpy references of both maps."""
+"""Foot-load sensing (mjx_legs.core.sensing) against plain numpy references of both maps."""
 
 import dataclasses
 import math

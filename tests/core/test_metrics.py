@@ -1,4 +1,5 @@
-"""Tests for mjx_legs.metrics on synthetic signals with known answers."""
+"""mjx_legs.core.metrics (phases, locking, gait classes, trial metrics) on synthetic signals with
+known answers."""
 
 import jax
 import jax.numpy as jnp
