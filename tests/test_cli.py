@@ -1,4 +1,5 @@
-"""`mjx-legs walk`: bad input fails fast, with a message naming the value, before compiling."""
+"""mjx_legs.cli: `walk`, the sweeps and `study` refuse bad input with a message naming the value
+before compiling (any compile fails these tests); `report` runs on results files."""
 
 import argparse
 
@@ -10,6 +11,7 @@ from mjx_legs.core import rollout as ro
 from mjx_legs.study import options
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
+from tests.helpers import write_results
 
 
 @pytest.fixture(autouse=True)
@@ -87,3 +89,25 @@ def test_walk_study_is_a_one_group_study_of_the_options():
                        {"trials": 3, "amputation": ("L1",), "b_slow": 0.001})  # fmt: skip
     for k, v in tb.expand(same, 4).columns().items():
         np.testing.assert_array_equal(v, table.columns()[k], err_msg=k)
+
+
+def test_sweep_and_cli_reject_bad_options_before_compiling(no_compile, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.sweep_main("intact", ["--robots", "4,5", "--out", str(tmp_path)])
+    assert info.value.code == 2 and "robots = 5" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.sweep_main("amputation", ["--amputation", "L9", "--robots", "4"])
+    assert "'L9'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        cli.main(["study", "--kind", "amputation", "--trials", "-1", "--out", str(tmp_path)])
+    assert info.value.code == 2 and "trials = -1" in capsys.readouterr().err
+
+
+def test_report_command(tmp_path, capsys):
+    res = write_results(tmp_path / "res", with_sensitivity=False)
+    assert cli.main(["report", str(res)]) == 0
+    assert (res / "report" / "claims.md").exists()
+    assert "The study's claims" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        cli.main(["report", str(tmp_path / "missing")])
+    assert e.value.code == 2

@@ -1,6 +1,8 @@
 """mjx_legs.study.compile: the study program, its record size, isolation of trials in a tile,
 and the XLA CPU batch-size property the engine's fixed tile guards against."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -8,8 +10,9 @@ import pytest
 from mjx_legs.core import robots
 from mjx_legs.study import compile as cp
 from mjx_legs.study import plan as pl
-from mjx_legs.study import store
+from mjx_legs.study import provenance, store
 from mjx_legs.study import table as tb
+from tests.helpers import small_study
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
 from tests.programs import ENGINE_TRIALS as N
@@ -61,3 +64,20 @@ def test_xla_cpu_batch_sizes_2_3_5_give_identical_bits(engine_reference, tmp_pat
         ds = store.load(run(tmp_path / str(tile), tile=tile))
         assert ds.attrs["tile"] == tile
         assert_same_results(ds, engine_reference)
+
+
+# --- host side: nothing compiles ---
+@pytest.mark.parametrize("seed", [0, 7, 2**31 + 5, 2**32 - 1])
+def test_trial_keys_are_the_programs_keys(seed):
+    """trial_keys (walk, video, tests, benchmarks) gives exactly the keys the study program
+    derives inside jit from the table's uint32 seed and trial columns (compile._args)."""
+    import jax
+
+    s = dataclasses.replace(small_study(), seed=seed)
+    t = tb.expand(s, 4)
+    _, seeds, index = cp._args(t, np.arange(len(t)))
+    inside = jax.jit(jax.vmap(provenance.trial_key))(seeds, index)
+    outside = provenance.trial_keys(seed, t.trial)
+    np.testing.assert_array_equal(jax.random.key_data(outside), jax.random.key_data(inside))
+    with pytest.raises(ValueError, match="seed"):
+        provenance.trial_keys(-1, [0])

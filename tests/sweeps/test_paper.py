@@ -1,4 +1,4 @@
-"""sweeps/: the paper driver runs every study kind on one program and refuses bad input."""
+"""sweeps/paper.py: the paper driver runs every study kind on one program and refuses bad input."""
 
 import json
 
