@@ -28,7 +28,7 @@ so the Newton solver (3 iterations) would start cold every tick, unlike MJX and 
 
 Randomness: noise comes from ``numpy.random.default_rng(seed)`` per trial, not from JAX's
 stream, so noisy runs agree with MJX in distribution only; with ``noise_std = 0`` and no jitter
-they compute the same thing up to float32 round-off (BENCHMARKS.md, tests/test_benchmarks.py).
+they compute the same thing up to float32 round-off (BENCHMARKS.md, tests/bench/test_cpu_peer.py).
 """
 
 from __future__ import annotations

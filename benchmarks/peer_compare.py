@@ -41,7 +41,7 @@ CHECK_TICKS = 10
 # Feedback strength of the second agreement run (fixed alpha): adaptive alpha is ~1e-2 during
 # the first ticks, so only a strong fixed alpha makes the foot loads steer the CPG from tick 1.
 CHECK_ALPHA = 1.0
-# Max |MJX - peer| allowed over CHECK_TICKS (tests/test_benchmarks.py), per record field: about
+# Max |MJX - peer| allowed over CHECK_TICKS (tests/bench/test_cpu_peer.py), per record field: about
 # 100 times the largest deviation measured on the 4-legged robot, which is float32 round-off
 # (MJX in float64 agrees with the peer to double precision), and far below what a real mismatch
 # gives: an off-by-one tick or a wrong sign moves the CPG output, the root and alpha by much

@@ -69,7 +69,7 @@ class Settings:
     seconds: simulated time per trial [s]; the controller runs round(seconds * 27) ticks.
     substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s). 8 (4.63
       ms); 4 (9.26 ms) is the nearest to the lab's 0.01 s, but the soft-contact body is not
-      converged there (tests/test_timestep.py, docs/model.md).
+      converged there (tests/core/test_rollout.py, docs/model.md).
     record_every: controller ticks per recorded frame (1 records at 27 Hz).
     solver_iterations, ls_iterations: MJX Newton solver and line-search iterations.
     record_qpos: also record the full ``qpos`` (for rendering videos).

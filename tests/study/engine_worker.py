@@ -1,4 +1,4 @@
-"""Run a study in a subprocess, for the device-count and multi-process tests of test_engine.py.
+"""Run a study in a subprocess, for the device-count and multi-process tests of test_run.py.
 
     python tests/engine_worker.py SPEC OUT --tile 2 [--chunk-size N] [--placement spmd]
         [--process I --processes N --port P]      # one process of a jax.distributed run
