@@ -25,6 +25,7 @@ def test_settings_match_the_smoke_run():
     assert SETTINGS.n_ticks == peer_compare.CHECK_TICKS
 
 
+@pytest.mark.slow
 def test_harness_runs_end_to_end(bench_smoke):
     out, result, text = bench_smoke
     saved = json.loads(out.read_text())
@@ -72,6 +73,7 @@ def test_harness_runs_end_to_end(bench_smoke):
     assert text.rstrip().splitlines()[-1].startswith("wrote ")
 
 
+@pytest.mark.slow
 def test_unrolled_substeps_compute_the_same_trial(bench_smoke):
     """Settings.unroll changes the loop structure, not the arithmetic."""
     robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body

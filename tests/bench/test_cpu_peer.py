@@ -22,7 +22,7 @@ cpu_only = pytest.mark.skipif(
 
 @cpu_only
 @pytest.mark.parametrize("mode", ["adaptive", "fixed"])
-def test_peer_agrees_with_mjx(mode, bench_smoke):
+def test_peer_agrees_with_mjx(mode):
     """Noise off, same start: MJX (float32) and the C engine (float64) stay within tolerance.
 
     10 ticks (80 physics steps): long enough that the fixed-alpha run feeds every foot load

@@ -4,11 +4,13 @@ import contextlib
 import io
 
 import numpy as np
+import pytest
 
 from benchmarks import physics_profile
 from tests.programs import BENCH_LEGS as LEGS
 
 
+@pytest.mark.slow
 def test_physics_profile_runs():
     """The stage profile runs, and its stages, run in order, are mjx.step bit for bit."""
     out = io.StringIO()

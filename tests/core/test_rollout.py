@@ -27,17 +27,27 @@ def _theta(rec):
     return -np.arctan2(rec.o[..., 1], rec.o[..., 0])
 
 
+STRIDE = 3  # record_every of the default body's single-trial program
+
+
 @pytest.fixture(scope="module")
 def single(closed_loop):
-    """Each body variant's own single-trial program (no vmap, no RobotSet), run on the shared
-    batch's "adaptive" (default body) and "as_written" rows: {row: record}."""
+    """Each body variant's own single-trial program (no vmap, no RobotSet) on the shared batch's
+    "adaptive" (default body, recording every STRIDE-th tick) and "as_written" rows: {row:
+    record}. Against the batch they check vmap, the stacked models and the record stride."""
     out = {}
-    for name, body in (("adaptive", 0), ("as_written", 1)):
+    for name, body, every in (("adaptive", 0, STRIDE), ("as_written", 1, 1)):
         params, key = closed_loop["_rows"][name]
         robot = robots.load_robot(N_LEGS, closed_loop["_robot"].members[body].body)
-        alone = jax.jit(ro.make_rollout(robot, SETTINGS))
+        settings = dataclasses.replace(SETTINGS, record_every=every)
+        alone = jax.jit(ro.make_rollout(robot, settings))
         out[name] = jax.device_get(alone(dataclasses.replace(params, body=jnp.float32(0)), key))
     return out
+
+
+def _frames(rec, name):
+    """The batch record's frames at the single-trial program's record times."""
+    return jax.tree.map(lambda x: x[STRIDE - 1 :: STRIDE], rec) if name == "adaptive" else rec
 
 
 # --- Invariants -------------------------------------------------------------------------------
@@ -55,15 +65,16 @@ def test_vmap_equals_loop_of_single_trials(closed_loop, single):
     """A batch axis and a RobotSet's stacked models do not change the physics: each row of the
     batched body-variant program equals its body's own single-trial program."""
     for name in ("adaptive", "as_written"):
-        rec, ref = single[name], closed_loop[name][0]
+        rec, ref = single[name], _frames(closed_loop[name][0], name)
+        per_s = rec.pos.shape[0] // 30  # records per second
         # Over the first 2 s (54 ticks) trajectories agree to float32 round-off; chaotic contact
         # dynamics may amplify last-bit differences later, so the check stops there.
-        k = 2 * TICKS_PER_S
+        k = 2 * per_s
         np.testing.assert_allclose(rec.pos[:k], ref.pos[:k], atol=1e-4, err_msg=f"{name} pos")
         np.testing.assert_allclose(rec.o[:k], ref.o[:k], atol=1e-4, err_msg=f"{name} o")
         np.testing.assert_allclose(rec.alpha[:k], ref.alpha[:k], atol=1e-6, err_msg=name)
         # over the first 0.5 s, every signal to 1e-4 relative
-        k = TICKS_PER_S // 2
+        k = per_s // 2
         for f in ("pos", "o", "load", "feedback"):
             np.testing.assert_allclose(
                 getattr(rec, f)[:k], getattr(ref, f)[:k], rtol=1e-4, atol=1e-5,
@@ -85,19 +96,19 @@ def test_body_variants_differ_and_structure_changes_are_refused(closed_loop):
 
 
 def test_record_stride_subsamples_the_same_trajectory(closed_loop, single):
-    """record_every=3 keeps every third frame of the same trajectory (first second)."""
-    params, key = closed_loop["_rows"]["adaptive"]
-    robot = robots.load_robot(N_LEGS, closed_loop["_robot"].members[0].body)
-    settings = dataclasses.replace(SETTINGS, seconds=1.0, record_every=3)
-    third = jax.jit(ro.make_rollout(robot, settings))(
-        dataclasses.replace(params, body=jnp.float32(0)), key
-    )
-    every = single["adaptive"]
-    assert third.pos.shape == (9, 3)
+    """record_every=STRIDE keeps every STRIDE-th frame of the same trajectory (first second):
+    the strided single-trial program against the batch's every frame."""
+    third, every = single["adaptive"], closed_loop["adaptive"][0]
+    assert third.pos.shape == (30 * TICKS_PER_S // STRIDE, 3)
+    k = TICKS_PER_S // STRIDE
     # Different loop structure, same arithmetic: equal up to float32 round-off over 1 s.
-    np.testing.assert_allclose(third.pos, every.pos[2:27:3], atol=1e-4)
-    np.testing.assert_allclose(third.alpha, every.alpha[2:27:3], atol=1e-5)
-    np.testing.assert_array_equal(third.active, every.active[2:27:3])
+    np.testing.assert_allclose(
+        third.pos[:k], every.pos[STRIDE - 1 : TICKS_PER_S : STRIDE], atol=1e-4
+    )
+    np.testing.assert_allclose(
+        third.alpha[:k], every.alpha[STRIDE - 1 : TICKS_PER_S : STRIDE], atol=1e-5
+    )
+    np.testing.assert_array_equal(third.active, every.active[STRIDE - 1 :: STRIDE])
 
 
 def test_alpha_is_finite_bounded_and_settles(closed_loop):

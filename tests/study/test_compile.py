@@ -21,8 +21,9 @@ from tests.study.test_run import assert_same_results
 
 
 def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
-    robot, settings = robots.load_robot(4), STUDY.settings()
     table = tb.expand(STUDY, 4)
+    # the engine's own robot for this table (a RobotSet of its bodies): the session's program
+    robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     friction, noise = table.friction.copy(), table.noise_std.copy()
     friction[1], noise[2] = np.nan, np.nan  # trial 1 shares a tile with 0, trial 2 with 3
     bad = table.replace(friction=friction, noise_std=noise)
@@ -41,8 +42,9 @@ def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
 
 
 def test_record_size_formula_matches_the_record():
-    robot, settings = robots.load_robot(4), STUDY.settings()
     table = tb.expand(STUDY, 4)
+    # the engine's own robot for this table (a RobotSet of its bodies): the session's program
+    robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     shapes = jax.eval_shape(
         cp.program(robot, settings),
         *cp._args(table, np.arange(1)),

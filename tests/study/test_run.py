@@ -30,7 +30,8 @@ from tests.programs import ENGINE_TRIALS as N
 from tests.programs import run_engine as run
 
 WORKER = pathlib.Path(__file__).resolve().parent / "engine_worker.py"
-DEVICES = 2  # forced host devices of the multi-device subprocesses
+DEVICES = 2  # forced host devices of the device-count test
+SPMD_DEVICES = 4  # forced host devices of the SPMD test
 
 
 def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
@@ -252,12 +253,12 @@ def test_two_distributed_processes_equal_one(reference, tmp_path, cache_env):
 def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_env):
     """placement="spmd" (jit over a NamedSharding "trials" mesh, the model closed over).
 
-    Runs on DEVICES forced CPU devices; its bits differ from the single-device program in the last
-    place (to 1e-4 after 1 s); flags and classes agree.
+    Runs on SPMD_DEVICES forced CPU devices; its bits differ from the single-device program in
+    the last place (to 1e-4 after 1 s); flags and classes agree.
     """
-    env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={DEVICES}")
+    env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={SPMD_DEVICES}")
     args = [_spec_file(tmp_path), tmp_path / "out", "--tile", TILE, "--placement", "spmd"]
-    assert f"devices {DEVICES}" in _finish(_worker(args, env))
+    assert f"devices {SPMD_DEVICES}" in _finish(_worker(args, env))
     ds = store.load(store.result_path(tmp_path / "out", "e2e", 4), lazy=False)
     assert ds.attrs["placement"] == "spmd"
     for name, var in ds.data_vars.items():
