@@ -144,6 +144,7 @@ def sensitivity_study(
     groups = grid_groups(grid, trials or p["trials"], seconds, planes, conditions)
     study = st.Study(
         name=NAME,
+        kind="sensitivity",
         groups=groups,
         robots=tuple(robots or p["robots"]),
         seconds=seconds,

@@ -160,6 +160,7 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
     attrs = {
         "study": st.to_json(study),
         "study_name": study.name,
+        "study_kind": study.kind,
         "n_legs": n_legs,
         "device_kind": "cpu",
         "platform": "cpu",

@@ -12,13 +12,14 @@ rows' ``explanation``): what was measured, the numbers, and why a verdict that r
 of a rule (a re-adaptation time of 0 s, a gait formed at once, too few trials) came out so.
 
 Finding the files (:func:`find_results`): every ``*.nc`` in RESULTS_DIR is classified
-(:func:`classify`) by its ``study_name`` attribute when that is one of KINDS ("intact",
-"amputation", "baselines", "sensitivity"), else by its ``study_kind`` attribute when the file
-records one of KINDS there. A file that records neither (every file written so far) is
-classified by the study JSON stored in it: a name starting with "sensitivity", or groups named
-like grid points (``<plane>-intact-...``), make a sensitivity study; several learner modes make
-a baselines study; adaptive groups only make an amputation study if some group amputates, else
-an intact one. Per kind and robot the file named after the kind wins, then one that records its
+(:func:`classify`) by the study kind it records (``study_kind``, the Study's ``kind`` field, set by
+the presets and sweeps): one of KINDS is used; any other recorded kind ("fidelity") is not a
+study the report reads. A file that records no kind is classified by its ``study_name`` when
+that is one of KINDS. Only files written before the kind was recorded need more: their study
+JSON is read as before (a name starting with "sensitivity", or groups named like grid points
+(``<plane>-intact-...``), make a sensitivity study; several learner modes make a baselines study;
+adaptive groups only make an amputation study if some group amputates, else an intact one), and
+the note says so. Per kind and robot a file that records its kind wins, then one named after the
 kind, then the one with the most trials; the others are listed as ignored.
 """
 
@@ -47,7 +48,8 @@ DPI = 110
 # A sensitivity grid point's group name: <plane>-<condition>-... (sweeps/sensitivity.py).
 SENSITIVITY_GROUP = re.compile(r"^[A-Za-z0-9_.]+-(intact|amputation)(-|$)")
 # How a file's kind was found, strongest first (find_results prefers the stronger).
-BY_NAME, BY_RECORDED_KIND, BY_GROUPS = "by its name", "by its recorded kind", "by its groups"
+BY_RECORDED_KIND, BY_NAME = "by its recorded kind", "by its name"
+BY_GROUPS = "by its groups: an older file that records no kind"
 
 
 # --- Finding and loading results --------------------------------------------------------------
@@ -65,15 +67,15 @@ class Found:
 
 
 def kind_of(attrs: Mapping) -> tuple[str | None, str]:
-    """(kind, how it was found: BY_NAME, BY_RECORDED_KIND or BY_GROUPS) of a results file from
-    its attributes (module docstring); kind None: not a study of ours."""
+    """(kind, how it was found: BY_RECORDED_KIND, BY_NAME or BY_GROUPS) of a results file from
+    its attributes (module docstring); kind None: not a study the report reads."""
+    recorded = str(attrs.get("study_kind", ""))
+    if recorded:
+        return (recorded if recorded in KINDS else None), BY_RECORDED_KIND
     name = str(attrs.get("study_name", ""))
     if name in KINDS:
         return name, BY_NAME
-    recorded = str(attrs.get("study_kind", ""))
-    if recorded in KINDS:
-        return recorded, BY_RECORDED_KIND
-    # Files that do not record their kind: guessed from the study they hold.
+    # Files written before studies recorded their kind: read from the study they hold.
     if name.startswith("sensitivity"):
         return "sensitivity", BY_GROUPS
     try:
@@ -104,7 +106,7 @@ def find_results(results_dir: str | pathlib.Path) -> Found:
     notes, candidates = [], {}
     if not root.is_dir():
         return Found({}, [f"{root}: no such directory"])
-    rank = (BY_NAME, BY_RECORDED_KIND, BY_GROUPS)
+    rank = (BY_RECORDED_KIND, BY_NAME, BY_GROUPS)
     for path in sorted(root.glob("*.nc")):
         try:
             with xr.open_dataset(path, engine="h5netcdf") as ds:
@@ -116,7 +118,8 @@ def find_results(results_dir: str | pathlib.Path) -> Found:
         kind, how = kind_of(attrs)
         if kind is None:
             notes.append(
-                f"{path.name}: not a study of a known kind (study_name {attrs.get('study_name')!r})"
+                f"{path.name}: not a study the report reads (study_name "
+                f"{attrs.get('study_name')!r}, study_kind {attrs.get('study_kind', '')!r})"
             )
             continue
         candidates.setdefault((kind, n_legs), []).append((rank.index(how), -n_trials, path))

@@ -87,6 +87,7 @@ def studies(
         )
         study = Study(
             name=f"fidelity-substeps{substeps}",
+            kind="fidelity",
             groups=groups,
             robots=tuple(p["robots"]),
             seed=seed,

@@ -52,6 +52,7 @@ def preset(name: str, kind: str, **overrides) -> Study:
         )
     fields = dict(
         name=kind,
+        kind=kind,
         groups=groups,
         robots=QUICK_ROBOTS if quick else robots.STUDY_ROBOTS,
         seconds=30.0,

@@ -174,6 +174,7 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
     return {
         "study": to_json(study),
         "study_name": study.name,
+        "study_kind": study.kind,
         "n_legs": robot.n_legs,
         "run_key": key,
         "git_commit": git_commit(),

@@ -76,6 +76,8 @@ DEFAULT_SERIES_EVERY = 1
 DEFAULT_AMPUTATION_TIME = 15.0
 
 MODES = tuple(m.name.lower() for m in ctl.LearnerMode)  # adaptive, fixed, slow_only, ...
+# What a study is, for the report (mjx_legs.presentation.report) and the fidelity tables.
+STUDY_KINDS = ("intact", "amputation", "baselines", "sensitivity", "fidelity")
 AMPUTATION_KINDS = patterns.KINDS  # ("none", "random", "all"), or an explicit list of patterns
 AMPUTATION_MODES = ro.AmputationMode.NAMES  # ("lift", "fix")
 RATE_FIELDS = ("a_slow", "a_fast", "b_slow", "b_fast")
@@ -299,6 +301,12 @@ class Study:
         help="the study's name; its results are <name>-legs<n>.nc",
     )  # fmt: skip
     groups: tuple[Group, ...]
+    kind: str = param(
+        "", kind="host", unit="-", choices=("",) + STUDY_KINDS, flag="study-kind",
+        trial_option=False,
+        help="what the study is, recorded in its results for `mjx-legs report`: "
+        + ", ".join(STUDY_KINDS) + "; '' for none (the report then goes by the study's name)",
+    )  # fmt: skip
     robots: tuple[int, ...] = param(
         (6,), kind="static", unit="legs", type=object, check=_robots, parse=_parse_robots,
         formerly=("--legs",), allowed=ROBOTS_ALLOWED,

@@ -97,3 +97,17 @@ def test_report_index_explains_every_verdict(tmp_path):
     assert "Intact trials in which a gait formed" in index and "40/40" in index
     saved = json.loads((tmp_path / "out" / "claims.json").read_text())
     assert all(r["explanation"] for r in saved if r["kind"] == "claim")
+
+
+def test_a_recorded_kind_comes_before_the_name_and_the_groups():
+    """Files record their study's kind (Study.kind, set by every preset and sweep); a kind the
+    report does not read (the fidelity ablation's) keeps the file out of the report."""
+    from mjx_legs.study import fidelity, presets
+
+    got = report.kind_of({"study_kind": "amputation", "study_name": "intact"})
+    assert got == ("amputation", report.BY_RECORDED_KIND)
+    assert report.kind_of({"study_kind": "fidelity", "study_name": "x"})[0] is None
+    assert report.kind_of({"study_name": "intact"}) == ("intact", report.BY_NAME)
+    for kind in presets.KINDS:
+        assert presets.preset("quick", kind).kind == kind
+    assert {s.kind for s in fidelity.studies("quick")} == {"fidelity"}

@@ -42,6 +42,7 @@ BASE = st.Study(
 # parameter needs a line here: the tests below then check everything derived from it.
 SAMPLES = {
     "Study.name": ("other", "other"),
+    "Study.kind": ("amputation", "amputation"),
     "Study.robots": ("6", (6,)),
     "Study.seed": ("3", 3),
     "Study.seconds": ("5", 5.0),
@@ -108,7 +109,7 @@ def test_every_parameter_is_an_option(cls, name, m):
         top, group = options.given(p.parse_args([flag, text]))
         assert (top if cls is st.Study else group) == {name: value}
     # walk/video leave out only what a study saves
-    assert m.trial_option or name in ("name", "save_series", "series_every")
+    assert m.trial_option or name in ("name", "kind", "save_series", "series_every")
 
 
 @pytest.mark.parametrize("cls, name, m", FIELDS, ids=IDS)
