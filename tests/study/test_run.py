@@ -253,8 +253,9 @@ def test_two_distributed_processes_equal_one(reference, tmp_path, cache_env):
 def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_env):
     """placement="spmd" (jit over a NamedSharding "trials" mesh, the model closed over).
 
-    Runs on SPMD_DEVICES forced CPU devices; its bits differ from the single-device program in
-    the last place (to 1e-4 after 1 s); flags and classes agree.
+    Runs on SPMD_DEVICES forced CPU devices. Its bits differ from the single-device program's
+    in the last place, and the contact dynamics amplify that over 1 s (loads by up to about
+    2e-4 of the weight per leg): floats agree to 1e-3, flags and classes exactly.
     """
     env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={SPMD_DEVICES}")
     args = [_spec_file(tmp_path), tmp_path / "out", "--tile", TILE, "--placement", "spmd"]
@@ -263,7 +264,7 @@ def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_e
     assert ds.attrs["placement"] == "spmd"
     for name, var in ds.data_vars.items():
         if var.dtype.kind == "f":
-            np.testing.assert_allclose(var, reference[name], atol=1e-4, err_msg=name)
+            np.testing.assert_allclose(var, reference[name], atol=1e-3, err_msg=name)
         else:
             np.testing.assert_array_equal(var, reference[name], err_msg=name)
 
