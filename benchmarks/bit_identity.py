@@ -16,7 +16,9 @@ once (mjx_legs/study/schema.py), the group key ``noise`` of the ``study`` attrib
 ``noise_std``, and a trial without a disabled leg (``n_amputated`` 0, the one encoding of no
 amputation) carries its group's ``amputation_time`` and ``amputation_mode`` instead of +inf and
 "none". The mapping checks both sides: the old file must hold exactly +inf / "none" there, the
-new one exactly the group's setting from its own ``study`` attribute.
+new one exactly the group's setting from its own ``study`` attribute. Studies now record their
+kind (the study field ``kind``, the attribute ``study_kind``); a file from before holds neither,
+which reads as the kind "" (none) when the new file says "".
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ PROVENANCE_ATTRS = (
 
 # Old -> new names of study keys (the results files' ``study`` attribute), per group table.
 LEGACY_GROUP_KEYS = {"noise": "noise_std"}
+# Study fields added since, with the value a study that predates them has (study attribute and
+# the global attribute that records them).
+LEGACY_STUDY_FIELDS = {"kind": ""}
+LEGACY_ATTRS = {"study_kind": ""}
 # Coordinates that had an encoding of "no amputation" of their own: (old value, group key).
 LEGACY_NO_AMPUTATION = {"amputation_time": np.inf, "amputation_mode": "none"}
 
@@ -60,13 +66,23 @@ def legacy(a: xr.Dataset, b: xr.Dataset) -> tuple[dict, list[str], bool]:
                 if k_old in g and k_new not in g:
                     g[k_new] = g.pop(k_old)
                     renamed += 1
-        if renamed:
+        added = [k for k, v in LEGACY_STUDY_FIELDS.items() if k not in old and new.get(k) == v]
+        for k in added:
+            old[k] = LEGACY_STUDY_FIELDS[k]
+        if renamed or added:
             out["@study"] = json.dumps(old, sort_keys=True, separators=(",", ":"))
+        if renamed:
             names = ", ".join(f"{k} -> {v}" for k, v in LEGACY_GROUP_KEYS.items())
             notes.append(f"mapped: study attribute, group keys {names} ({renamed} groups)")
+        if added:
+            notes.append(f"mapped: study attribute, fields added since: {', '.join(added)}")
         groups = {g["name"]: g for g in new.get("group", [])}
     else:
         groups = {}
+    for key, value in LEGACY_ATTRS.items():
+        if key not in a.attrs and b.attrs.get(key) == value:
+            out[f"@{key}"] = value
+            notes.append(f"mapped: attribute {key} added since, {value!r} in a study without it")
     if "n_amputated" not in a or "group" not in a:
         return out, notes, ok
     intact = np.asarray(a.n_amputated.values) == 0
