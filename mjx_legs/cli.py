@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from mjx_legs.analysis import summary
-from mjx_legs.core import metrics, robots
+from mjx_legs.core import gaits, robots
 from mjx_legs.presentation import plots, report, video
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, presets
@@ -111,8 +111,8 @@ def _summary(m: dict, names, amputation_time) -> dict:
         "speed_pre": float(m["speed_pre"]),
         "speed_end": float(m["speed_end"]),
         "gait_time": float(m["gait_time"]),
-        "gait_pre": metrics.GAIT_CLASSES[int(m["gait_class_pre"])],
-        "gait_end": metrics.GAIT_CLASSES[int(m["gait_class_end"])],
+        "gait_pre": gaits.GAIT_CLASSES[int(m["gait_class_pre"])],
+        "gait_end": gaits.GAIT_CLASSES[int(m["gait_class_end"])],
         "alpha_pre": m["alpha_pre"].round(4).tolist(),
         "alpha_end": m["alpha_end"].round(4).tolist(),
         "phase_pre_deg": np.degrees(m["rel_phase_pre"][0]).round(1).tolist(),

@@ -9,7 +9,7 @@ import pathlib
 
 import numpy as np
 
-from mjx_legs.core import metrics, robots
+from mjx_legs.core import gaits, robots
 from mjx_legs.study import options, presets, store
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
@@ -73,7 +73,7 @@ def fake_results(table, n_series=2, n_time=5):
 
 
 DT = 1 / 27  # the record interval of the synthetic results [s]
-CLASS = {name: i for i, name in enumerate(metrics.GAIT_CLASSES)}
+CLASS = {name: i for i, name in enumerate(gaits.GAIT_CLASSES)}
 SWEEP = ROOT / "sweeps" / "sensitivity.py"
 
 

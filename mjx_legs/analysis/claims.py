@@ -51,7 +51,7 @@ FEW_STEPS_S = FEW_STEPS_CYCLES / CPG_HZ
 # Claims 1, 4, 6 "forms"/"most": a majority of the trials, more than half.
 MAJORITY = 0.5
 # Claim 2: a robot's gait "resembles" the animal gait if more than half of its intact trials end
-# (last 3 s) classified as that gait (metrics.classify_gait, nearest phase template).
+# (last 3 s) classified as that gait (gaits.classify_gait, nearest phase template).
 EXPECTED_GAIT_FRACTION = 0.5
 # Claim 3 "narrow range": the coefficient of variation (std / mean) across intact trials of a
 # leg's converged alpha is below 0.25, for every leg (a quarter of the mean: alpha stays within
@@ -402,5 +402,5 @@ RULES_MARKDOWN = f"""## How the verdicts are computed
   {IN_PHASE_FRACTION:.0%} of no-feedback trials classified in_phase.
 - Trials that fell or diverged count as no gait, not walking, not locked, and are left out of
   alpha, duty-factor and speed statistics. Definitions: mjx_legs/analysis/claims.py,
-  mjx_legs/analysis/measures.py, mjx_legs/core/metrics.py.
+  mjx_legs/analysis/measures.py, mjx_legs/core/metrics.py, mjx_legs/core/gaits.py.
 """

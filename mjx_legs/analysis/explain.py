@@ -19,7 +19,7 @@ import xarray as xr
 from mjx_legs.analysis import claims, measures
 from mjx_legs.analysis.claims import Results
 from mjx_legs.analysis.summary import horizon
-from mjx_legs.core import metrics
+from mjx_legs.core import gaits, metrics
 
 CLAIM_TOPICS = {
     1: "Gait formation",
@@ -160,7 +160,7 @@ def _explain_claim2(rows, results) -> list[str]:
     text = _sentence(
         parts,
         "Intact trials whose last 3 s match the robot's animal gait (nearest phase template, "
-        f"'none' when no template scores above {metrics.MIN_GAIT_SCORE:g})",
+        f"'none' when no template scores above {gaits.MIN_GAIT_SCORE:g})",
         f"the claim needs more than {claims.EXPECTED_GAIT_FRACTION:.0%}",
         show,
     )

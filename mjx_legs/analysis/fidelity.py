@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from mjx_legs.core import metrics
+from mjx_legs.core import gaits
 from mjx_legs.study import fidelity as ablation
 from mjx_legs.study import store
 
@@ -52,9 +52,9 @@ def cell_row(ds, group: str) -> dict:
         "model": str(sel["model"].values[0]),
         "trials": len(cls),
         "expected": float(
-            np.isin(cls, [metrics.GAIT_CLASSES.index(g) for g in expected_gaits(n_legs)]).mean()
+            np.isin(cls, [gaits.GAIT_CLASSES.index(g) for g in expected_gaits(n_legs)]).mean()
         ),
-        **{f"frac_{g}": float((cls == i).mean()) for i, g in enumerate(metrics.GAIT_CLASSES)},
+        **{f"frac_{g}": float((cls == i).mean()) for i, g in enumerate(gaits.GAIT_CLASSES)},
         "speed_mean": float(np.nanmean(speed)),
         "speed_sd": float(np.nanstd(speed)),
         "forward": float(np.mean(speed > 0)),
@@ -83,7 +83,7 @@ def table(paths: list[pathlib.Path]) -> list[dict]:
 
 def _top_gaits(r: dict) -> str:
     fr = sorted(
-        ((r[f"frac_{g}"], g) for g in metrics.GAIT_CLASSES if r[f"frac_{g}"] > 0), reverse=True
+        ((r[f"frac_{g}"], g) for g in gaits.GAIT_CLASSES if r[f"frac_{g}"] > 0), reverse=True
     )
     return ", ".join(f"{g} {f:.0%}" for f, g in fr[:3])
 

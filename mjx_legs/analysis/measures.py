@@ -44,7 +44,7 @@ import xarray as xr
 
 from mjx_legs.analysis import stats, summary
 from mjx_legs.analysis.summary import horizon
-from mjx_legs.core import metrics
+from mjx_legs.core import gaits, metrics
 
 # [s] claim 3's two windows (alpha's drift between them) and claim 5c1's window (alpha's
 # fluctuation within it): the steady-state window of the metrics.
@@ -53,11 +53,11 @@ FLUCTUATION_WINDOW_S = metrics.STEADY_S
 
 
 def expected_gaits(n_legs: int) -> tuple[str, ...]:
-    """Gait classes of metrics.GAIT_CLASSES that claim 2 expects on ``n_legs`` legs.
+    """Gait classes of gaits.GAIT_CLASSES that claim 2 expects on ``n_legs`` legs.
 
     4: trot; 6: bipod; 8 and more: a metachronal wave in either direction (the direction is
     reported separately: the study's millipede waves run from the back to the front, which
-    metrics calls "wave_forward").
+    gaits calls "wave_forward").
     """
     if n_legs == 4:
         return ("trot",)
@@ -309,7 +309,7 @@ def expected_gait(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
     if ds is None:
         return missing(src)
     cls = np.asarray(ds.gait_class_end.values, int)
-    names = np.array(metrics.GAIT_CLASSES)[cls]
+    names = np.array(gaits.GAIT_CLASSES)[cls]
     hits = np.isin(names, expected_gaits(n)) & ~_failed(ds)
     counts = {c: int(k) for c, k in zip(*np.unique(names, return_counts=True), strict=True)}
     note = "classes: " + ", ".join(
@@ -487,7 +487,7 @@ def in_phase(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
     ds = baseline_trials(res, "none")
     if ds is None:
         return missing("no baselines results (or 'none' group)")
-    hits = (np.asarray(ds.gait_class_end.values) == metrics.GAIT_CLASSES.index("in_phase")) & (
+    hits = (np.asarray(ds.gait_class_end.values) == gaits.GAIT_CLASSES.index("in_phase")) & (
         ~_failed(ds)
     )
     formed = np.isfinite(ds.gait_time.values).mean()

@@ -26,7 +26,7 @@ import numpy as np
 import xarray as xr
 
 from mjx_legs.analysis import stats
-from mjx_legs.core.metrics import GAIT_CLASSES
+from mjx_legs.core.gaits import GAIT_CLASSES
 from mjx_legs.study import store
 
 # [m/s] a walking robot moves forward faster than this over the last 3 s: 2 cm/s, about a

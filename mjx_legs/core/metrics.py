@@ -4,6 +4,12 @@ Every function is written for ONE trial and is jit- and vmap-able; callers add t
 with ``jax.vmap``. Times, windows and leg masks may be traced; window lengths counted in records
 (``window``, ``hold_records``, ``n_legs``) are static Python ints.
 
+Here: phases and locking, the gait-formed and re-adaptation times, the window metrics (speed,
+relative phases, duty factor, converged alpha), the failure flags, and ``trial_metrics``, which
+gathers them all. The gait class of a window's relative phase matrix (the phase templates,
+``GAIT_CLASSES``, ``classify_gait``) lives in :mod:`mjx_legs.core.gaits`, with the active-pair
+mask ``upper_pairs`` that the locking rule shares; this module imports it, never the reverse.
+
 Conventions
 -----------
 - Legs are ordered ``[L1, ..., Lk, R1, ..., Rk]`` (k = n_legs / 2), index 1 = front-most.
@@ -25,11 +31,11 @@ Conventions
   trial without amputation).
 """
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_legs.core import gaits
 
 # --- Constants --------------------------------------------------------------------------------
 
@@ -50,30 +56,6 @@ FALL_UP_Z = 0.5
 # Steady-state averaging window: "converged alpha" = mean over the last 3 s before the
 # amputation and at the end (about 4 cycles). Speed, duty factor and phases use the same window.
 STEADY_S = 3.0
-
-# Gait classes returned by ``classify_gait`` (class id = index).
-GAIT_CLASSES = (
-    "none",
-    "in_phase",
-    "trot",
-    "bipod",
-    "tripod",
-    "wave_forward",
-    "wave_backward",
-)
-# A template score is the mean over active pairs of strength * cos(measured - template), in
-# [-1, 1]. 0.7 = every pair locked at the gait threshold (strength 0.9) and off by ~40 deg
-# (0.9 * cos 39 deg = 0.7); below it the pattern is "none".
-MIN_GAIT_SCORE = 0.7
-# A wave's per-neighbour lag must lie in [MIN_WAVE_LAG, pi - MIN_WAVE_LAG] (or its negative):
-# near 0 it is an in-phase pattern, near pi its direction is undefined (tripod/trot-like). The
-# lag is fitted over all of [0, pi] per direction; a direction whose best lag falls outside the
-# band is no wave (its score is -inf).
-MIN_WAVE_LAG = np.pi / 8
-# Grid points per wave direction inside the band: step (3 pi / 4) / 255 ~ 0.5 deg, so even the
-# 20-leg robot's pairs 9 legs apart are off by < 2.5 deg from the best lag. The two edges [0,
-# MIN_WAVE_LAG) and (pi - MIN_WAVE_LAG, pi] get points at no coarser a step.
-N_LAG_GRID = 256
 
 
 def window_records(dt_rec: float, cycles: float = LOCK_CYCLES, cycle_s: float = CYCLE_S) -> int:
@@ -181,12 +163,6 @@ def locking_index(theta: jax.Array, window: int, valid: jax.Array | None = None)
     return jnp.abs(windowed_phase_coherence(theta, window, valid))
 
 
-def _upper_pairs(active: jax.Array) -> jax.Array:
-    """(L, L) bool: pairs i < j with both legs active."""
-    n = active.shape[0]
-    return jnp.asarray(np.triu(np.ones((n, n), bool), 1)) & active[:, None] & active[None, :]
-
-
 # --- Gait-formed time -------------------------------------------------------------------------
 
 
@@ -226,7 +202,7 @@ def gait_formed_time(
     Memory: O(window L^2) per trial (``lock_flags``).
     """
     ok = lock_flags(
-        theta, amp >= min_amp, _upper_pairs(active)[None], window, threshold, min_spread
+        theta, amp >= min_amp, gaits.upper_pairs(active)[None], window, threshold, min_spread
     )[0]
     return formed_time_from_flags(ok, t, t_from, window, hold_records, t_until)
 
@@ -358,140 +334,6 @@ def diverged(*signals: jax.Array) -> jax.Array:
     return jnp.any(jnp.stack([jnp.any(~jnp.isfinite(s)) for s in signals]))
 
 
-# --- Gait classification ----------------------------------------------------------------------
-
-
-class GaitClass(NamedTuple):
-    """Result of ``classify_gait`` (a pytree, so it batches under vmap)."""
-
-    class_id: jax.Array  # () int32, index into GAIT_CLASSES
-    score: jax.Array  # () best template score in [-1, 1] (even if below the threshold)
-    scores: jax.Array  # (len(GAIT_CLASSES),); [0] = threshold; -inf: not applicable or no wave
-    wave_lag: (
-        jax.Array
-    )  # () [rad] fitted lag of the better wave (theta_behind - theta_front); NaN < 6 legs
-
-
-def _side_and_segment(n_legs: int) -> tuple[np.ndarray, np.ndarray]:
-    k = n_legs // 2
-    side = np.repeat([0, 1], k)  # 0 = left, 1 = right
-    seg = np.tile(np.arange(k), 2)  # 0 = front-most pair
-    return side, seg
-
-
-def gait_templates(n_legs: int) -> dict[str, np.ndarray]:
-    """Fixed phase templates per class for ``n_legs`` (static): name -> (variants, L) [rad].
-
-    Template phases are advancing phases (leg with a larger value leads). Only classes that apply
-    to ``n_legs`` are present; waves are fitted separately (see ``classify_gait``).
-    """
-    out = {"in_phase": np.zeros((1, n_legs))}
-    pi = np.pi
-    if n_legs == 4:
-        # [L1, L2, R1, R2]: diagonal pairs L1-R2 and R1-L2 together, pairs in antiphase.
-        out["trot"] = np.array([[0, pi, pi, 0]])
-    if n_legs == 6:
-        # [L1, L2, L3, R1, R2, R3]; groups A = {L1, R3}, B = {L2, R2}, C = {R1, L3} a third of a
-        # cycle apart. The two orderings (A, B, C) and (A, C, B) are each other's mirror image;
-        # cyclic shifts are global phase shifts.
-        g = 2 * pi / 3
-        out["bipod"] = np.array([[0, g, 2 * g, 2 * g, g, 0], [0, -g, -2 * g, -2 * g, -g, 0]])
-        # {L1, R2, L3} vs {R1, L2, R3} in antiphase (mirror-symmetric).
-        out["tripod"] = np.array([[0, pi, 0, pi, 0, pi]])
-    return out
-
-
-def classify_gait(
-    rel_angle: jax.Array,
-    strength: jax.Array,
-    n_legs: int,
-    active: jax.Array,
-    *,
-    min_score: float = MIN_GAIT_SCORE,
-    min_wave_lag: float = MIN_WAVE_LAG,
-    n_lag_grid: int = N_LAG_GRID,
-) -> GaitClass:
-    """Nearest phase template of a relative phase matrix (docs/model.md §6 gait types).
-
-    rel_angle, strength: (L, L) from ``relative_phase_matrix``; n_legs: static int (= L);
-    active: (L,) bool (traced ok) — only pairs of active legs count, so after an amputation every
-    template is scored on the remaining legs.
-
-    Score of a template with leg phases phi (L,): mean over active pairs i < j of
-    ``strength_ij * cos(rel_angle_ij - (phi_i - phi_j))``, maximised over the template's
-    variants. Templates by leg count:
-      - in_phase (all): all legs together.
-      - trot (4): L1 with R2, R1 with L2, the two pairs in antiphase.
-      - bipod (6): {L1, R3}, {L2, R2}, {R1, L3} a third of a cycle apart, either ordering.
-      - tripod (6): {L1, R2, L3} vs {R1, L2, R3} in antiphase.
-      - wave_forward / wave_backward (>= 6): phi = seg * lag on the left, seg * lag + c on the
-        right (seg = 0 at the front). lag = theta_behind - theta_front per neighbour; lag > 0: each
-        leg lags the leg behind it, the wave runs from the hind legs to the front ("forward",
-        millipede-like); lag < 0: "backward". |lag| is fitted on a grid over [0, pi] per
-        direction, the contralateral offset c in closed form. A direction counts only if its
-        best |lag| lies in [min_wave_lag, pi - min_wave_lag] (``n_lag_grid`` points there):
-        direction is undefined near 0 and pi, so a pattern that fits best there (in phase or
-        left-right alternating along each side, tripod/trot-like) is no wave, and that wave's
-        score is -inf. ``wave_lag`` is the better direction's best lag even then.
-    The best class wins if its score > ``min_score``, otherwise "none" (class 0).
-    """
-    side, seg = _side_and_segment(n_legs)
-    pairs = _upper_pairs(active)
-    n_pairs = jnp.maximum(jnp.sum(pairs), 1)
-    m = jnp.where(pairs, strength * jnp.exp(1j * rel_angle), 0.0)  # (L, L) complex
-
-    def template_score(phi: np.ndarray) -> jax.Array:
-        rot = jnp.asarray(np.exp(-1j * (phi[:, :, None] - phi[:, None, :])), jnp.complex64)
-        return jnp.max(jnp.real(jnp.sum(m * rot, axis=(1, 2)))) / n_pairs
-
-    templates = gait_templates(n_legs)
-    neg_inf = jnp.array(-jnp.inf, jnp.float32)
-    scores = {name: template_score(phi) for name, phi in templates.items()}
-
-    wave_lag = jnp.array(jnp.nan, jnp.float32)
-    if n_legs >= 6:
-        band = np.linspace(min_wave_lag, np.pi - min_wave_lag, n_lag_grid)
-        step = (np.pi - 2 * min_wave_lag) / max(n_lag_grid - 1, 1)
-        # [0, min_wave_lag) and its mirror (pi - min_wave_lag, pi]: the band's points unchanged.
-        edge = np.linspace(0.0, min_wave_lag, int(np.ceil(min_wave_lag / step)) + 1)[:-1]
-        lags = np.concatenate([edge, band, np.pi - edge[::-1]])
-        in_band = np.zeros(lags.size, bool)
-        in_band[edge.size : edge.size + n_lag_grid] = True
-        in_band = jnp.asarray(in_band)
-        dseg = (seg[:, None] - seg[None, :]).astype(np.float64)
-        same = jnp.asarray(side[:, None] == side[None, :])
-        # pairs i < j on different sides have i left, j right: template = dseg * lag - c, and
-        # max over c of Re(e^{ic} sum m e^{-i dseg lag}) is |sum m e^{-i dseg lag}|.
-        best, fit = {}, {}
-        for name, sign in (("wave_forward", 1.0), ("wave_backward", -1.0)):
-            rot = np.exp(-1j * dseg[None] * (sign * lags)[:, None, None])  # (grid, L, L)
-            rot = jnp.asarray(rot, jnp.complex64)
-            terms = m[None] * rot  # (grid, L, L)
-            ipsi = jnp.real(jnp.sum(jnp.where(same, terms, 0.0), axis=(1, 2)))
-            contra = jnp.abs(jnp.sum(jnp.where(same, 0.0, terms), axis=(1, 2)))
-            s = (ipsi + contra) / n_pairs
-            k = jnp.argmax(s)
-            fit[name] = s[k]
-            scores[name] = jnp.where(in_band[k], s[k], -jnp.inf)
-            best[name] = sign * jnp.asarray(lags, jnp.float32)[k]
-        wave_lag = jnp.where(
-            fit["wave_forward"] >= fit["wave_backward"],
-            best["wave_forward"],
-            best["wave_backward"],
-        )
-
-    vec = jnp.stack(
-        [jnp.array(min_score, jnp.float32)]
-        + [scores.get(name, neg_inf).astype(jnp.float32) for name in GAIT_CLASSES[1:]]
-    )
-    return GaitClass(
-        class_id=jnp.argmax(vec).astype(jnp.int32),
-        score=jnp.max(vec[1:]),
-        scores=vec,
-        wave_lag=wave_lag,
-    )
-
-
 # --- All metrics of one trial -----------------------------------------------------------------
 
 
@@ -536,8 +378,8 @@ def trial_metrics(
       duty_pre, duty_end: (L,) stance fraction over the windows.
       rel_phase_pre, rel_strength_pre, rel_phase_end, rel_strength_end: (L, L)
         (``relative_phase_matrix``; [rad] and [0, 1]).
-      gait_class_pre, gait_class_end: () int32 into GAIT_CLASSES; gait_score_*: () score;
-        wave_lag_*: () [rad] (``classify_gait``).
+      gait_class_pre, gait_class_end: () int32 into ``gaits.GAIT_CLASSES``; gait_score_*: ()
+        score; wave_lag_*: () [rad] (:func:`mjx_legs.core.gaits.classify_gait`).
       fell, diverged: () bool over the whole trial (``fell`` on up_z; ``diverged`` on pos, o,
         up_z, alpha).
     """
@@ -564,11 +406,11 @@ def trial_metrics(
 
     rel_pre = relative_phase_matrix(theta, t, all_legs, *pre, valid=valid)
     rel_end = relative_phase_matrix(theta, t, active_end, *end, valid=valid)
-    cls_pre = classify_gait(*rel_pre, n_legs, all_legs)
-    cls_end = classify_gait(*rel_end, n_legs, active_end)
+    cls_pre = gaits.classify_gait(*rel_pre, n_legs, all_legs)
+    cls_end = gaits.classify_gait(*rel_end, n_legs, active_end)
 
     # Both lock tests (all legs; legs left after the amputation) in one pass over the records.
-    pairs = jnp.stack([_upper_pairs(all_legs), _upper_pairs(active_after)])
+    pairs = jnp.stack([gaits.upper_pairs(all_legs), gaits.upper_pairs(active_after)])
     ok = lock_flags(theta, valid, pairs, win, min_spread=min_spread)
     t_until = jnp.where(amputated, t_amp, jnp.inf)
     gait_time = formed_time_from_flags(ok[0], t, t[0], win, hold, t_until)

@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from mjx_legs.core import metrics
+from mjx_legs.core import gaits
 from mjx_legs.presentation import plots
 from mjx_legs.study import fidelity as ablation
 from mjx_legs.study import store
@@ -93,7 +93,7 @@ def diagram_figure(
                 ax, t, ds["contact"].values[s], list(ds["leg"].values),
                 window=(t[-1] - window_s, t[-1]),
             )  # fmt: skip
-            cls = metrics.GAIT_CLASSES[int(ds["gait_class_end"].values[trial])]
+            cls = gaits.GAIT_CLASSES[int(ds["gait_class_end"].values[trial])]
             ax.set_title(
                 f"{n} legs, {cell}: {cls}, {float(ds['speed_end'].values[trial]):+.2f} m/s",
                 fontsize=9,

@@ -23,7 +23,7 @@ import xarray as xr
 from mjx_legs.analysis import amputation, claims, measures
 from mjx_legs.analysis.claims import Results
 from mjx_legs.analysis.summary import horizon
-from mjx_legs.core import metrics
+from mjx_legs.core import gaits, metrics
 from mjx_legs.presentation import plots
 
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")
@@ -478,7 +478,7 @@ def gait_class_figure(results: Results) -> plt.Figure:
                 bars.append((f"baseline: {MODE_LABELS[mode]}", ds))
         labels = [f"{name} ({ds.sizes['trial']})" for name, ds in bars]
         left = np.zeros(len(bars))
-        for c, name in enumerate(metrics.GAIT_CLASSES):
+        for c, name in enumerate(gaits.GAIT_CLASSES):
             frac = np.array([np.mean(ds.gait_class_end.values == c) for _, ds in bars])
             if frac.any():
                 ax.barh(labels, frac, left=left, color=colors(c), label=name)

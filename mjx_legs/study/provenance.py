@@ -31,16 +31,17 @@ import jax
 import numpy as np
 
 import mjx_legs
-from mjx_legs.core import metrics, robots
+from mjx_legs.core import gaits, robots
 from mjx_legs.study.spec import Study, to_json
 
 if TYPE_CHECKING:
     from mjx_legs.study.plan import Plan
 
 # Modules of mjx_legs (dotted, from the package) whose source changes results: hashed into the
-# chunk key. The core layer (robot models, controller, sensing, closed loop, metrics, the trial)
-# and the study modules that turn a study into trial parameters (the parameters' declarations
-# and defaults, the amputation patterns and their random draws, the table of trials).
+# chunk key. The core layer (robot models, controller, sensing, closed loop, gait classes,
+# metrics, the trial) and the study modules that turn a study into trial parameters (the
+# parameters' declarations and defaults, the amputation patterns and their random draws, the
+# table of trials).
 RESULT_MODULES = (
     "core.bodies",
     "core.mjcf",
@@ -49,6 +50,7 @@ RESULT_MODULES = (
     "core.controller",
     "core.sensing",
     "core.rollout",
+    "core.gaits",
     "core.metrics",
     "core.trial",
     "study.schema",
@@ -191,5 +193,5 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
         "deterministic": int(deterministic or devices[0].platform == "cpu"),
         "record_dt": settings.record_dt,
         "series_every": study.series_every,
-        "gait_classes": " ".join(metrics.GAIT_CLASSES),
+        "gait_classes": " ".join(gaits.GAIT_CLASSES),
     }

@@ -42,7 +42,7 @@ import tempfile
 import numpy as np
 import xarray as xr
 
-from mjx_legs.core.metrics import GAIT_CLASSES
+from mjx_legs.core.gaits import GAIT_CLASSES
 
 CHUNK_DIGITS = 5  # chunk-00012: up to 100 000 chunks per study and robot
 # Compression of every variable in the final file (zlib level 4: most of the gain of level 9

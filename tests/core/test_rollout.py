@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import metrics, robots
+from mjx_legs.core import gaits, robots
 from mjx_legs.core import rollout as ro
 from tests.programs import LOOP_LEGS, LOOP_SETTINGS, T_AMP, TIMESTEP_TRIALS, run_rows
 
@@ -161,7 +161,7 @@ def test_without_feedback_legs_stay_in_phase(closed_loop):
     # Identical controllers with no input stay identical, bit for bit.
     np.testing.assert_array_equal(rec.o, np.broadcast_to(rec.o[:, :1], rec.o.shape))
     assert not np.isfinite(met["gait_time"])
-    assert metrics.GAIT_CLASSES[int(met["gait_class_end"])] == "in_phase"
+    assert gaits.GAIT_CLASSES[int(met["gait_class_end"])] == "in_phase"
 
 
 @pytest.mark.parametrize("name", ["adaptive", "as_written"])
