@@ -254,8 +254,8 @@ def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_e
     """placement="spmd" (jit over a NamedSharding "trials" mesh, the model closed over).
 
     Runs on SPMD_DEVICES forced CPU devices. Its bits differ from the single-device program's
-    in the last place, and the contact dynamics amplify that over 1 s (loads by up to about
-    2e-4 of the weight per leg): floats agree to 1e-3, flags and classes exactly.
+    in the last place, and the contact dynamics amplify that over 1 s (BENCHMARKS.md, "Bit
+    identity of the engine"): floats agree to 1e-3, flags and classes exactly.
     """
     env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={SPMD_DEVICES}")
     args = [_spec_file(tmp_path), tmp_path / "out", "--tile", TILE, "--placement", "spmd"]
