@@ -1,6 +1,6 @@
 """Run a study in a subprocess, for the device-count and multi-process tests of test_run.py.
 
-    python tests/engine_worker.py SPEC OUT --tile 2 [--chunk-size N] [--placement spmd]
+    python tests/study/engine_worker.py SPEC OUT --tile 2 [--chunk-size N] [--placement spmd]
         [--process I --processes N --port P]      # one process of a jax.distributed run
 
 Prints ``ran <n_legs> <chunk>`` after each chunk it ran, then ``devices <n>`` and
