@@ -5,15 +5,19 @@ do not compile their own: each fixture here builds one program on first use and 
 that tests of several modules check.
 
 - ``engine_reference``: the study engine's program (ENGINE_STUDY: 4 legs, 1 s, tile 2). Every
-  in-process engine test, the paper driver, the sensitivity sweep, the notebook's small study and
-  ``mjx-legs walk`` run studies with this robot, horizon and tile, so they all reuse it.
+  in-process engine test, the paper driver, the sensitivity sweep and the notebook's small study
+  run studies with this robot, horizon and tile, so they all reuse it.
 - ``closed_loop``: one batch of 30 s trials of the 6-legged robot (the default body and the
   as-written one, as variants of one program), named rows: intact, no feedback, lifted and fixed
   amputations, the as-written model, and the timestep study's intact trials.
+- ``bench_smoke``: benchmarks/bench.py run CI-sized; its programs stay compiled in
+  ``benchmarks.harness`` for the peer and unroll checks.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import pathlib
 
 import jax
@@ -60,6 +64,17 @@ def run_engine(out, study: st.Study = ENGINE_STUDY, **kw) -> pathlib.Path:
     """Run ``study`` with the engine's shared tile; the 4-legged robot's results file."""
     kw.setdefault("tile", ENGINE_TILE)
     return runner.run_study(study, out, progress=False, **kw)[4]
+
+
+def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
+    """Every coordinate and variable bit for bit; global attributes name the run and may differ."""
+    a, b = a.copy(), b.copy()
+    a.attrs, b.attrs = {}, {}
+    xr.testing.assert_identical(a, b)
+    for name, var in a.variables.items():
+        x, y = np.ascontiguousarray(var.values), np.ascontiguousarray(b[name].values)
+        if x.dtype.kind == "f":
+            assert x.tobytes() == y.tobytes(), f"{name}: not bit-identical"
 
 
 @pytest.fixture(scope="session")
@@ -143,10 +158,7 @@ BENCH_SETTINGS = ro.Settings(seconds=BENCH_SECONDS)
 def bench_smoke(tmp_path_factory):
     """benchmarks/bench.py, CI-sized: (json path, result, stdout). Its programs stay compiled
     in ``benchmarks.harness`` for the tests that follow."""
-    import contextlib
-    import io
-
-    from benchmarks import bench
+    from benchmarks import bench  # here: only the benchmark tests need it
 
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     legs, seconds = BENCH_LEGS, BENCH_SECONDS

@@ -1,5 +1,6 @@
 """mjx_legs.study.compile: the study program, its record size, isolation of trials in a tile,
-and the XLA CPU batch-size property the engine's fixed tile guards against."""
+the XLA CPU batch-size property the engine's fixed tile guards against, and (host side) the
+random keys the program derives from the trial table."""
 
 import dataclasses
 
@@ -16,8 +17,8 @@ from tests.helpers import small_study
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
 from tests.programs import ENGINE_TRIALS as N
+from tests.programs import assert_same_results
 from tests.programs import run_engine as run
-from tests.study.test_run import assert_same_results
 
 
 def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
@@ -68,7 +69,9 @@ def test_xla_cpu_batch_sizes_2_3_5_give_identical_bits(engine_reference, tmp_pat
         assert_same_results(ds, engine_reference)
 
 
-# --- host side: nothing compiles ---
+# --- Host side: the program's keys, nothing compiled -------------------------------------
+
+
 @pytest.mark.parametrize("seed", [0, 7, 2**31 + 5, 2**32 - 1])
 def test_trial_keys_are_the_programs_keys(seed):
     """trial_keys (walk, video, tests, benchmarks) gives exactly the keys the study program

@@ -3,7 +3,9 @@ results, several studies in one program, and device- and process-count invarianc
 
 In-process tests share the session's engine program (tests/programs.py: 4 legs, 1 s, tile 2).
 Tests marked slow run studies in subprocesses (forced host devices, two jax.distributed
-processes), which compile their own programs and share a JAX_COMPILATION_CACHE_DIR.
+processes), which compile their own programs and share a JAX_COMPILATION_CACHE_DIR. Host-side
+tests check that run_study refuses bad studies and options before it compiles anything, and that
+the baselines' fixed alpha is read from intact results.
 """
 
 import dataclasses
@@ -27,27 +29,12 @@ from tests.helpers import fake_results, small_study
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
 from tests.programs import ENGINE_TRIALS as N
+from tests.programs import assert_same_results
 from tests.programs import run_engine as run
 
 WORKER = pathlib.Path(__file__).resolve().parent / "engine_worker.py"
 DEVICES = 2  # forced host devices of the device-count test
 SPMD_DEVICES = 4  # forced host devices of the SPMD test
-
-
-def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
-    """Every coordinate and variable bit for bit; global attributes name the run and may differ."""
-    a, b = a.copy(), b.copy()
-    a.attrs, b.attrs = {}, {}
-    xr.testing.assert_identical(a, b)
-    for name, var in a.variables.items():
-        x, y = np.ascontiguousarray(var.values), np.ascontiguousarray(b[name].values)
-        if x.dtype.kind == "f":
-            assert x.tobytes() == y.tobytes(), f"{name}: not bit-identical"
-
-
-@pytest.fixture(scope="module")
-def reference(engine_reference):
-    return engine_reference
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +45,8 @@ def cache_env(tmp_path_factory):
     return env
 
 
-def test_small_study_end_to_end(reference):
-    ds = reference
+def test_small_study_end_to_end(engine_reference):
+    ds = engine_reference
     assert dict(ds.sizes) == {
         "trial": N,
         "leg": 4,
@@ -94,11 +81,11 @@ def test_small_study_end_to_end(reference):
     assert a["wall_s"] == pytest.approx(a["compile_wait_s"] + a["run_s"])
 
 
-def test_chunk_size_invariance(reference, tmp_path):
+def test_chunk_size_invariance(engine_reference, tmp_path):
     for given, used in ((3, 4), (6, 6), (1, 2)):  # chunk sizes are rounded to whole tiles
         ds = store.load(run(tmp_path / str(given), chunk_size=given))
         assert ds.attrs["chunk_size"] == used
-        assert_same_results(ds, reference)
+        assert_same_results(ds, engine_reference)
 
 
 def test_chunks_without_saved_series(tmp_path):
@@ -112,7 +99,7 @@ class Killed(Exception):
     pass
 
 
-def test_resume_after_interruption(reference, tmp_path):
+def test_resume_after_interruption(engine_reference, tmp_path):
     def kill_after_chunk_1(n_legs, chunk):
         if chunk == 1:
             raise Killed
@@ -125,12 +112,12 @@ def test_resume_after_interruption(reference, tmp_path):
     ran = []
     path = run(tmp_path, on_chunk=lambda n, c: ran.append(c))
     assert ran == [2]  # finished chunks were skipped
-    assert_same_results(store.load(path), reference)
+    assert_same_results(store.load(path), engine_reference)
     assert store.load(path).attrs["chunks_run"] == 1  # the resumed process's share
     assert not store.chunk_dir(tmp_path, "e2e", 4).exists()
 
 
-def test_deleted_chunk_is_recomputed_alone(reference, tmp_path):
+def test_deleted_chunk_is_recomputed_alone(engine_reference, tmp_path):
     path = run(tmp_path, keep_chunks=True)
     (chunk1,) = store.chunk_dir(tmp_path, "e2e", 4).glob("chunk-00001-*.npz")
     chunk1.unlink()
@@ -138,16 +125,16 @@ def test_deleted_chunk_is_recomputed_alone(reference, tmp_path):
     ran = []
     run(tmp_path, keep_chunks=True, on_chunk=lambda n, c: ran.append(c))
     assert ran == [1]
-    assert_same_results(store.load(path), reference)
+    assert_same_results(store.load(path), engine_reference)
 
 
-def test_no_series_saved(reference, tmp_path):
+def test_no_series_saved(engine_reference, tmp_path):
     ds = store.load(run(tmp_path, study=dataclasses.replace(STUDY, save_series=0)))
     assert ds.sizes["series"] == 0 and "alpha" not in ds
-    xr.testing.assert_identical(ds.speed_end, reference.speed_end)
+    xr.testing.assert_identical(ds.speed_end, engine_reference.speed_end)
 
 
-def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, monkeypatch):
+def test_finished_file_is_reused_and_a_changed_spec_is_not(engine_reference, tmp_path, monkeypatch):
     path = run(tmp_path, keep_chunks=True)
     with monkeypatch.context() as m:
         m.setattr(cp, "compile_program", lambda *a: pytest.fail("recompiled a finished study"))
@@ -158,13 +145,13 @@ def test_finished_file_is_reused_and_a_changed_spec_is_not(reference, tmp_path, 
     run(tmp_path, study=changed, keep_chunks=True, on_chunk=lambda n, c: ran.append(c))
     assert ran == [0, 1, 2]  # no stale chunk reused
     new = store.load(path)
-    assert not np.array_equal(new.pos.sel(series=0), reference.pos.sel(series=0))
+    assert not np.array_equal(new.pos.sel(series=0), engine_reference.pos.sel(series=0))
     # other groups' trials keep their keys (global index) and parameters: unchanged bits
     other = {"trial": slice(3, None)}
-    np.testing.assert_array_equal(new.speed_end[other], reference.speed_end[other])
+    np.testing.assert_array_equal(new.speed_end[other], engine_reference.speed_end[other])
 
 
-def test_studies_run_together_give_each_study_its_separate_results(reference, tmp_path):
+def test_studies_run_together_give_each_study_its_separate_results(engine_reference, tmp_path):
     """run_studies: two studies as one table per robot; each file as if it ran alone (on CPU
     the bits of a trial do not depend on its tile's other trials, module docstring)."""
     other = dataclasses.replace(STUDY, name="other", seed=7, save_series=2, groups=STUDY.groups[:2])
@@ -174,7 +161,7 @@ def test_studies_run_together_give_each_study_its_separate_results(reference, tm
                                progress=False, on_chunk=lambda n, c: ran.append(c))  # fmt: skip
     assert ran == list(range(6))  # one table of 6 + 5 trials: 6 tiles of 2, one chunk each
     first, second = store.load(paths["e2e"][4]), store.load(paths["other"][4])
-    assert_same_results(first, reference)
+    assert_same_results(first, engine_reference)
     assert_same_results(second, alone)
     assert first.attrs["run_together"] == second.attrs["run_together"] == "e2e+other"
     assert first.attrs["run_key"] == second.attrs["run_key"] != alone.attrs["run_key"]
@@ -213,7 +200,7 @@ def _spec_file(tmp_path) -> pathlib.Path:
 
 
 @pytest.mark.slow
-def test_device_count_invariance(reference, tmp_path, cache_env):
+def test_device_count_invariance(engine_reference, tmp_path, cache_env):
     """DEVICES devices give the bits of 1; so does a second process that loads the per-device
     executables from the executables store (each onto its own device)."""
     env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={DEVICES}")
@@ -224,7 +211,7 @@ def test_device_count_invariance(reference, tmp_path, cache_env):
         ds = store.load(store.result_path(tmp_path / name, "e2e", 4))
         assert ds.attrs["n_devices"] == DEVICES and ds.attrs["chunk_size"] == DEVICES * TILE
         assert ds.attrs["program"] == program
-        assert_same_results(ds, reference)
+        assert_same_results(ds, engine_reference)
 
 
 def _free_port() -> int:
@@ -234,7 +221,7 @@ def _free_port() -> int:
 
 
 @pytest.mark.slow
-def test_two_distributed_processes_equal_one(reference, tmp_path, cache_env):
+def test_two_distributed_processes_equal_one(engine_reference, tmp_path, cache_env):
     spec, out, port = _spec_file(tmp_path), tmp_path / "out", _free_port()
     common = [spec, out, "--tile", TILE, "--chunk-size", 2, "--processes", 2, "--port", port]
     procs = [_worker(common + ["--process", i], cache_env) for i in (0, 1)]
@@ -246,11 +233,11 @@ def test_two_distributed_processes_equal_one(reference, tmp_path, cache_env):
     assert ran == [[0, 2], [1]]  # chunk i on process i % 2
     ds = store.load(store.result_path(out, "e2e", 4))
     assert ds.attrs["n_processes"] == 2
-    assert_same_results(ds, reference)
+    assert_same_results(ds, engine_reference)
 
 
 @pytest.mark.slow
-def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_env):
+def test_spmd_placement_runs_and_agrees_to_rounding(engine_reference, tmp_path, cache_env):
     """placement="spmd" (jit over a NamedSharding "trials" mesh, the model closed over).
 
     Runs on SPMD_DEVICES forced CPU devices. Its bits differ from the single-device program's
@@ -264,12 +251,14 @@ def test_spmd_placement_runs_and_agrees_to_rounding(reference, tmp_path, cache_e
     assert ds.attrs["placement"] == "spmd"
     for name, var in ds.data_vars.items():
         if var.dtype.kind == "f":
-            np.testing.assert_allclose(var, reference[name], atol=1e-3, err_msg=name)
+            np.testing.assert_allclose(var, engine_reference[name], atol=1e-3, err_msg=name)
         else:
-            np.testing.assert_array_equal(var, reference[name], err_msg=name)
+            np.testing.assert_array_equal(var, engine_reference[name], err_msg=name)
 
 
-# --- host side: nothing compiles ---
+# --- Host side: run_study refuses bad input before compiling -----------------------------
+
+
 def test_bad_dataclass_study_fails_in_run_study_before_compiling(no_compile, tmp_path):
     bad = dataclasses.replace(small_study(), robots=(4, 7))
     with pytest.raises(st.StudyError, match="robots = 7"):
