@@ -283,6 +283,41 @@ def forward_speed(pos: jax.Array, yaw0, t: jax.Array, t_start, t_end) -> jax.Arr
     return jnp.where(elapsed > 0, along / jnp.where(elapsed > 0, elapsed, 1.0), jnp.nan)
 
 
+def walking_speed(pos: jax.Array, yaw: jax.Array, t: jax.Array, t_start, t_end) -> jax.Array:
+    """Mean velocity along the body's own current heading over a window [m/s].
+
+    pos: (T, 3) [m] body position; yaw: (T,) [rad] its heading; t: (T,) [s]; t_start, t_end:
+    () [s] (traced ok), matched to the nearest records. Each step between consecutive records
+    of the window is projected on the heading halfway through it (the circular mean of its two
+    ends), and the projections are summed and divided by the elapsed time: a robot that walks
+    forward while it turns walks forward. NaN if both times map to the same record.
+    """
+    i0, i1 = _nearest_index(t, t_start), _nearest_index(t, t_end)
+    step = pos[1:, :2] - pos[:-1, :2]  # (T-1, 2)
+    mid = jnp.angle(jnp.exp(1j * yaw[1:]) + jnp.exp(1j * yaw[:-1]))
+    along = jnp.sum(step * jnp.stack([jnp.cos(mid), jnp.sin(mid)], axis=-1), axis=-1)
+    k = jnp.arange(along.shape[0])
+    total = jnp.sum(jnp.where((k >= i0) & (k < i1), along, 0.0))
+    elapsed = t[i1] - t[i0]
+    return jnp.where(elapsed > 0, total / jnp.where(elapsed > 0, elapsed, 1.0), jnp.nan)
+
+
+def turn_rate(yaw: jax.Array, t: jax.Array, t_start, t_end) -> jax.Array:
+    """Mean rate of turning over a window [deg/s], > 0 to the left (counter-clockwise from above).
+
+    yaw: (T,) [rad] heading; t: (T,) [s]; t_start, t_end: () [s], nearest records. The heading
+    is unwrapped between consecutive records (a step of less than pi each); NaN for an empty
+    window.
+    """
+    i0, i1 = _nearest_index(t, t_start), _nearest_index(t, t_end)
+    dyaw = jnp.angle(jnp.exp(1j * (yaw[1:] - yaw[:-1])))
+    k = jnp.arange(dyaw.shape[0])
+    total = jnp.sum(jnp.where((k >= i0) & (k < i1), dyaw, 0.0))
+    elapsed = t[i1] - t[i0]
+    rate = jnp.degrees(total) / jnp.where(elapsed > 0, elapsed, 1.0)
+    return jnp.where(elapsed > 0, rate, jnp.nan)
+
+
 def relative_phase_matrix(
     theta: jax.Array,
     t: jax.Array,
@@ -368,7 +403,12 @@ def trial_metrics(
         Active legs = active_after if amputated, else all.
 
     Keys:
-      speed_pre, speed_end: () [m/s] along the heading at the first record (``forward_speed``).
+      walk_speed_pre, walk_speed_end: () [m/s] walking speed, along the body's current heading
+        (``walking_speed``): the study's "average walking speed".
+      turn_rate_pre, turn_rate_end: () [deg/s] (``turn_rate``).
+      speed_pre, speed_end: () [m/s] net displacement along the heading at the first record,
+        per second (``forward_speed``): a robot walking in circles has walk_speed > 0 and
+        speed near 0.
       heading_change: () [rad] yaw(last) - yaw(first), wrapped to (-pi, pi].
       gait_time: () [s] ``gait_formed_time`` from the start with all legs, hold ending before the
         amputation; +inf if never.
@@ -419,6 +459,10 @@ def trial_metrics(
 
     yaw = record["yaw"]
     return {
+        "walk_speed_pre": walking_speed(pos, yaw, t, *pre),
+        "walk_speed_end": walking_speed(pos, yaw, t, *end),
+        "turn_rate_pre": turn_rate(yaw, t, *pre),
+        "turn_rate_end": turn_rate(yaw, t, *end),
         "speed_pre": forward_speed(pos, yaw[0], t, *pre),
         "speed_end": forward_speed(pos, yaw[0], t, *end),
         "heading_change": jnp.angle(jnp.exp(1j * (yaw[-1] - yaw[0]))),

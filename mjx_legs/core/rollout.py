@@ -55,6 +55,13 @@ class AmputationMode:
     NAMES = ("lift", "fix")
 
 
+# How a velocity servo's gain K enters the integration (a numerical scheme, not a model:
+# docs/model.md §4). "implicit": K is joint damping, which MuJoCo's Euler integrator treats
+# implicitly (stable at any step, but the joint then moves as if its inertia were I + h K, and
+# the constraint solver does not see that); "explicit": K is part of the actuator torque
+# (exact in the limit h -> 0, stable only for h well below I / K).
+SERVO_SCHEMES = ("implicit", "explicit")
+
 JACOBIANS = {
     "auto": mujoco.mjtJacobian.mjJAC_AUTO,
     "dense": mujoco.mjtJacobian.mjJAC_DENSE,
@@ -75,6 +82,8 @@ class Settings:
     record_qpos: also record the full ``qpos`` (for rendering videos).
     unroll: physics substeps per iteration of the compiled substep loop (``lax.scan``'s
       ``unroll``; 1 = a rolled loop). Changes speed and compile time, not the result.
+    servo_scheme: how a velocity servo's gain is integrated, one of SERVO_SCHEMES (see there);
+      position servos are the same under both.
     jacobian: "auto", "dense" or "sparse": MuJoCo's ``opt.jacobian``, which MJX reads as the
       mass-matrix layout (auto: sparse from nv >= 60, i.e. the 20-legged robot, else dense).
       Changes speed and round-off, not the equations. Default "dense": every robot here has
@@ -91,8 +100,13 @@ class Settings:
     record_qpos: bool = False
     unroll: int = 1
     jacobian: str = "dense"
+    servo_scheme: str = "implicit"
 
     def __post_init__(self):
+        if self.servo_scheme not in SERVO_SCHEMES:
+            raise ValueError(
+                f"servo_scheme must be one of {', '.join(SERVO_SCHEMES)}, got {self.servo_scheme!r}"
+            )
         if self.jacobian not in JACOBIANS:
             raise ValueError(
                 f"jacobian must be one of {', '.join(JACOBIANS)}, got {self.jacobian!r}"
@@ -215,19 +229,27 @@ class ServoParams:
 
 
 def servo_torque(
-    target: jax.Array, q: jax.Array, qd: jax.Array, span: jax.Array, s: ServoParams
+    target: jax.Array,
+    q: jax.Array,
+    qd: jax.Array,
+    span: jax.Array,
+    s: ServoParams,
+    implicit: bool = True,
 ) -> jax.Array:
     """The lab's velocity servo (LpzRobots OneAxisServoVel) for the joints of one leg.
 
     target, q [rad], qd [rad/s], span [rad] (each joint's range): (3,). The servo commands the
-    velocity ``max_vel / 2 * (target - q)`` (clipped to +-max_vel) and reaches it with at most
-    ``power * tanh(|e| + damp)`` [N m], e = 2 (target - q) / span. The velocity gain itself is
-    the joints' damping, integrated implicitly by MuJoCo, so this returns the actuator command:
-    the clipped torque plus ``vel_gain * qd``, which the damping takes back.
+    velocity ``max_vel / 2 * (target - q)`` (clipped to +-max_vel) and reaches it with gain
+    ``vel_gain`` and at most ``power * tanh(|e| + damp)`` [N m], e = 2 (target - q) / span.
+    Returns the actuator command [N m]. ``implicit`` (the servo scheme, static): the velocity
+    gain is the joints' damping, integrated implicitly by MuJoCo, so the command is the
+    clipped torque plus ``vel_gain * qd``, which the damping takes back; otherwise the command
+    is the clipped torque itself.
     """
     v = jnp.clip(0.5 * s.max_vel * (target - q), -s.max_vel, s.max_vel)
     limit = s.power * jnp.tanh(jnp.abs(2.0 * (target - q) / span) + s.damp)
-    return jnp.clip(s.vel_gain * (v - qd), -limit, limit) + s.vel_gain * qd
+    tau = jnp.clip(s.vel_gain * (v - qd), -limit, limit)
+    return tau + s.vel_gain * qd if implicit else tau
 
 
 def _static_difference(a, b, path: str = "model") -> str | None:
@@ -316,16 +338,129 @@ class Record:
 
 
 def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
-    """The robot's MjModel with the settings' timestep and solver iterations."""
+    """The robot's MjModel with the settings' timestep, solver iterations and servo scheme.
+
+    The committed models carry a velocity servo's gain in the leg joints' damping (the
+    "implicit" scheme); under the "explicit" scheme it is taken out again, since
+    :func:`servo_torque` then applies it.
+    """
     m = mujoco.MjModel.from_xml_string(robot.xml)
     m.opt.timestep = settings.timestep
     m.opt.iterations = settings.solver_iterations
     m.opt.ls_iterations = settings.ls_iterations
     m.opt.jacobian = JACOBIANS[settings.jacobian]
+    spec = robot.spec
+    if spec.servo == "velocity" and settings.servo_scheme == "explicit":
+        m.dof_damping[robot.leg_dof_adr.ravel()] -= spec.vel_gain
     # The stand keyframe differs between body variants (soft feet stand lower) and MJX keeps
     # keyframes as static fields; the rollout reads robot.stand_qpos instead.
     m.key_qpos[:] = 0.0
     return m
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ControlState:
+    """The controllers' side of one trial between ticks (leading axis L: legs).
+
+    legs: per-leg controller state; buffers: (L, sensing.MAX_WINDOW) the load filters;
+    targets: (L, 3) [rad] the joint targets held through the next tick's physics.
+    """
+
+    legs: ctl.LegState
+    buffers: jax.Array
+    targets: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Loop:
+    """Everything of the closed loop but the physics, shared by both engines.
+
+    ``init(params, key) -> (qpos (nq,), ControlState, noise_key)``: the trial's initial pose
+    (its variant's stand pose, jittered and turned by the trial's key) and controllers.
+    ``control(params, noise_key, k, force, state) -> (state, frame)``: tick ``k``'s sensing and
+    control from the feet's touch forces ``force`` (L,) [N] after its physics; ``frame`` holds
+    the Record fields of the controllers (o, alpha, feedback, load, f_pred, error, expected,
+    contact, active). Both are pure, for one trial; the MJX rollout traces them inside its
+    loop, the C engine jits them vmapped over its trials.
+    """
+
+    n_legs: int
+    ranges: np.ndarray  # (3, 2) [rad] joint ranges TC, CTr, FTi
+    servos: ServoParams  # stacked over the variants: leading axis B
+    init: Callable
+    control: Callable
+
+
+def make_loop(robot: Robot | RobotSet, settings: Settings) -> Loop:
+    """The controller side of ``robot``'s closed loop under ``settings`` (see :class:`Loop`)."""
+    members = rb.robot_set(robot).members
+    first = members[0]
+    stack = lambda xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs])  # noqa: E731
+    stand_qpos = stack([r.stand_qpos for r in members])  # (B, nq)
+    weights = stack([r.weight_per_leg for r in members])  # (B,)
+    servos = jax.tree.map(lambda *xs: np.stack(xs), *[ServoParams.of(r.spec) for r in members])
+    n_legs = first.n_legs
+    leg_qadr = jnp.asarray(first.leg_qpos_adr)  # (L, 3)
+    ranges = jnp.asarray(first.joint_ranges, jnp.float32)  # (3, 2)
+    lift_target = ctl.command_to_angle(jnp.asarray(LIFT_COMMAND), ranges)  # (3,)
+    dt = settings.control_dt
+    leg_step = jax.vmap(ctl.leg_step, in_axes=(0, 0, 0, None))
+    sense = jax.vmap(sn.sense, in_axes=(0, 0, None))
+
+    def init(params: TrialParams, key: jax.Array):
+        noise_key, init_key = jax.random.split(key)
+        k_joint, k_yaw = jax.random.split(init_key)
+        body = jnp.asarray(params.body, jnp.int32)
+        qpos = (
+            stand_qpos[body]
+            .at[leg_qadr]
+            .add(params.joint_jitter * jax.random.normal(k_joint, leg_qadr.shape))
+        )
+        yaw = params.yaw_jitter * jax.random.normal(k_yaw)
+        qpos = qpos.at[3:7].set(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
+        legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(n_legs))
+        buffers = jnp.tile(sn.init_buffer(), (n_legs, 1))  # (L, MAX_WINDOW)
+        targets = ctl.command_to_angle(
+            jax.vmap(lambda s: ctl.motor_commands(s.o, s.psi, params.controller.lift_sign)[1])(
+                legs
+            ),
+            ranges,
+        )  # (L, 3) the neutral posture
+        return qpos, ControlState(legs, buffers, targets), noise_key
+
+    def control(params: TrialParams, noise_key: jax.Array, k, force: jax.Array, state):
+        legs, buffers, targets = state.legs, state.buffers, state.targets
+        weight = weights[jnp.asarray(params.body, jnp.int32)]
+        t = (k + 1) * dt
+        # sensing
+        noise = jax.random.normal(jax.random.fold_in(noise_key, k), (n_legs,))
+        x = sn.reading(force, weight, params.sensing) + params.noise_std * noise
+        new_buffers, feedback, load = sense(buffers, x, params.sensing)
+        # control, one independent controller per leg
+        new_legs, cmd, sig = leg_step(legs, feedback, load, params.controller)
+        active = ~((params.disabled > 0.5) & (t >= params.amputation_time))
+        keep = lambda new, old: jnp.where(  # noqa: E731
+            active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
+        )
+        legs = jax.tree.map(keep, new_legs, legs)
+        buffers = keep(new_buffers, buffers)
+        held = jnp.where(params.amputation_mode < 0.5, lift_target[None, :], targets)
+        targets = jnp.where(active[:, None], ctl.command_to_angle(cmd, ranges), held)
+        frame = dict(
+            o=legs.o,
+            alpha=sig.alpha,
+            feedback=feedback,
+            load=load,
+            f_pred=legs.f_pred,
+            error=sig.error,
+            expected=sig.expected,
+            contact=force > CONTACT_THRESHOLD * weight,
+            active=active,
+        )
+        return ControlState(legs, buffers, targets), frame
+
+    return Loop(n_legs, np.asarray(first.joint_ranges), servos, init, control)
 
 
 def make_rollout(
@@ -344,23 +479,20 @@ def make_rollout(
     pick_model = stack_models(
         [mjx.put_model(physics_model(r, settings), device=device) for r in members]
     )
-    stack = lambda xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs])  # noqa: E731
-    stand_qpos = stack([r.stand_qpos for r in members])  # (B, nq)
-    weights = stack([r.weight_per_leg for r in members])  # (B,)
-    servos = jax.tree.map(lambda *xs: stack(xs), *[ServoParams.of(r.spec) for r in members])
-    n_legs = first.n_legs
+    loop = make_loop(robot, settings)
+    servos = jax.tree.map(jnp.asarray, loop.servos)
     touch_adr = jnp.asarray(first.touch_adr)
     act = jnp.asarray(first.leg_actuators)  # (L, 3)
     leg_qadr = jnp.asarray(first.leg_qpos_adr)  # (L, 3)
     leg_dadr = jnp.asarray(first.leg_dof_adr)  # (L, 3)
-    ranges = jnp.asarray(first.joint_ranges, jnp.float32)  # (3, 2)
+    ranges = jnp.asarray(loop.ranges, jnp.float32)
     span = ranges[:, 1] - ranges[:, 0]
     root = first.root_body
-    lift_target = ctl.command_to_angle(jnp.asarray(LIFT_COMMAND), ranges)  # (3,)
-    dt = settings.control_dt
-    leg_step = jax.vmap(ctl.leg_step, in_axes=(0, 0, 0, None))
-    sense = jax.vmap(sn.sense, in_axes=(0, 0, None))
-    torque = jax.vmap(servo_torque, in_axes=(0, 0, 0, None, None))
+    implicit = settings.servo_scheme == "implicit"
+    torque = jax.vmap(
+        lambda tg, q, qd, sp, sv: servo_torque(tg, q, qd, sp, sv, implicit),
+        in_axes=(0, 0, 0, None, None),
+    )
 
     def physics(model, data, targets, servo):
         def substep(d, _):
@@ -373,75 +505,30 @@ def make_rollout(
         return data
 
     def rollout(params: TrialParams, key: jax.Array) -> Record:
-        noise_key, init_key = jax.random.split(key)
-        k_joint, k_yaw = jax.random.split(init_key)
         body = jnp.asarray(params.body, jnp.int32)
-
-        # --- per-trial physics: the body variant, ground friction -----------------------------
+        # per-trial physics: the body variant, ground friction
         model = pick_model(body)
         model = model.replace(geom_friction=model.geom_friction.at[:, 0].multiply(params.friction))
         servo = jax.tree.map(lambda x: x[body], servos)
-        weight = weights[body]
-
-        # --- initial state: neutral stance, controllers in phase with alpha = 0 --------------
-        qpos = (
-            stand_qpos[body]
-            .at[leg_qadr]
-            .add(params.joint_jitter * jax.random.normal(k_joint, leg_qadr.shape))
-        )
-        yaw = params.yaw_jitter * jax.random.normal(k_yaw)
-        qpos = qpos.at[3:7].set(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
-        # No mjx.forward here: the first mjx.step computes everything from qpos, qvel and
-        # ctrl, and a forward pass in the loop's initial carry would compile a second physics.
+        # initial state: neutral stance, controllers in phase with alpha = 0. No mjx.forward
+        # here: the first mjx.step computes everything from qpos, qvel and ctrl, and a forward
+        # pass in the loop's initial carry would compile a second physics.
+        qpos, state, noise_key = loop.init(params, key)
         data = mjx.make_data(model).replace(qpos=qpos)
-        legs = jax.vmap(lambda _: ctl.init_leg_state())(jnp.arange(n_legs))
-        buffers = jnp.tile(sn.init_buffer(), (n_legs, 1))  # (L, MAX_WINDOW)
-        targets = ctl.command_to_angle(
-            jax.vmap(lambda s: ctl.motor_commands(s.o, s.psi, params.controller.lift_sign)[1])(
-                legs
-            ),
-            ranges,
-        )  # (L, 3) the neutral posture
-        disabled = params.disabled > 0.5
-        lift = params.amputation_mode < 0.5
 
         def tick(carry, k):
-            data, legs, buffers, targets = carry
-            # 1. physics with last tick's targets
-            data = physics(model, data, targets, servo)
-            t = (k + 1) * dt
-            # 2. sensing
-            force = data.sensordata[touch_adr]
-            noise = jax.random.normal(jax.random.fold_in(noise_key, k), (n_legs,))
-            x = sn.reading(force, weight, params.sensing) + params.noise_std * noise
-            new_buffers, feedback, load = sense(buffers, x, params.sensing)
-            # 3. control, one independent controller per leg
-            new_legs, cmd, sig = leg_step(legs, feedback, load, params.controller)
-            active = ~(disabled & (t >= params.amputation_time))
-            keep = lambda new, old: jnp.where(  # noqa: E731
-                active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
-            )
-            legs = jax.tree.map(keep, new_legs, legs)
-            buffers = keep(new_buffers, buffers)
-            held = jnp.where(lift, lift_target[None, :], targets)
-            targets = jnp.where(active[:, None], ctl.command_to_angle(cmd, ranges), held)
+            data, state = carry
+            data = physics(model, data, state.targets, servo)
+            state, frame = loop.control(params, noise_key, k, data.sensordata[touch_adr], state)
             xmat = data.xmat[root]
             frame = Record(
                 pos=data.xpos[root],
                 yaw=jnp.arctan2(xmat[1, 0], xmat[0, 0]),
                 up_z=xmat[2, 2],
-                o=legs.o,
-                alpha=sig.alpha,
-                feedback=feedback,
-                load=load,
-                f_pred=legs.f_pred,
-                error=sig.error,
-                expected=sig.expected,
-                contact=force > CONTACT_THRESHOLD * weight,
-                active=active,
                 qpos=data.qpos if settings.record_qpos else jnp.zeros((0,), data.qpos.dtype),
+                **frame,
             )
-            return (data, legs, buffers, targets), frame
+            return (data, state), frame
 
         def block(carry, b):
             # One frame per block of `record_every` ticks: the block's last tick. Earlier ticks'
@@ -453,8 +540,7 @@ def make_rollout(
                 )
             return tick(carry, first + settings.record_every - 1)
 
-        carry = (data, legs, buffers, targets)
-        _, record = jax.lax.scan(block, carry, jnp.arange(settings.n_records))
+        _, record = jax.lax.scan(block, (data, state), jnp.arange(settings.n_records))
         return record
 
     return rollout

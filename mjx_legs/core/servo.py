@@ -9,6 +9,7 @@ posture, which settles a standing robot when its model is generated
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -20,23 +21,45 @@ if TYPE_CHECKING:
     from mjx_legs.core.robots import Robot
 
 
+def np_servo_torque(target, q, qd, span, s, implicit: bool = True) -> np.ndarray:
+    """The velocity servo's actuator command [N m], numpy (float64) twin of
+    :func:`mjx_legs.core.rollout.servo_torque`.
+
+    target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; span: (3,) [rad] each
+    joint's range; s: anything with ``max_vel``, ``power``, ``vel_gain`` and ``damp`` (numbers
+    or arrays broadcastable against q, e.g. a ServoParams of numpy leaves); implicit: the
+    servo scheme (see :data:`mjx_legs.core.rollout.SERVO_SCHEMES`).
+    """
+    err = target - q
+    v = np.clip(0.5 * s.max_vel * err, -s.max_vel, s.max_vel)
+    limit = s.power * np.tanh(np.abs(2.0 * err / span) + s.damp)
+    tau = np.clip(s.vel_gain * (v - qd), -limit, limit)
+    return tau + s.vel_gain * qd if implicit else tau
+
+
 def servo_command(
     body: Body, ranges: np.ndarray, target: np.ndarray, q: np.ndarray, qd: np.ndarray
 ) -> np.ndarray:
-    """Host-side (numpy) actuator commands of leg servos, for the C engine.
+    """Host-side (numpy) actuator commands of one body's leg servos under the implicit scheme
+    (the committed models' damping), as used to settle and calibrate models.
 
     target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; ranges: (3, 2) [rad].
-    A position servo takes the target angle; the lab's velocity servo a torque (the law of
-    :func:`mjx_legs.core.rollout.servo_torque`, which the tests check against this one).
+    A position servo takes the target angle; the lab's velocity servo a torque
+    (:func:`np_servo_torque`).
     """
     target = np.broadcast_to(np.asarray(target, float), np.shape(q))
     if body.servo == "position":
         return target.copy()
-    span = ranges[:, 1] - ranges[:, 0]
-    err = target - q
-    v = np.clip(0.5 * body.max_vel * err, -body.max_vel, body.max_vel)
-    limit = body.power * np.tanh(np.abs(2.0 * err / span) + np.asarray(body.damp))
-    return np.clip(body.vel_gain * (v - qd), -limit, limit) + body.vel_gain * qd
+    s = _BodyServo(body.max_vel, body.power, body.vel_gain, np.asarray(body.damp))
+    return np_servo_torque(target, q, qd, ranges[:, 1] - ranges[:, 0], s)
+
+
+@dataclasses.dataclass(frozen=True)
+class _BodyServo:
+    max_vel: float
+    power: float
+    vel_gain: float
+    damp: np.ndarray
 
 
 def hold(m: mujoco.MjModel, d: mujoco.MjData, robot: Robot, target: np.ndarray, seconds: float):

@@ -1,0 +1,201 @@
+"""The closed loop on MuJoCo's C engine: the second engine of the same trials.
+
+:func:`run_trials` runs a batch of trials, given as the MJX rollout's inputs (batched
+:class:`mjx_legs.core.rollout.TrialParams` and one JAX key per trial), and returns the same
+:class:`mjx_legs.core.rollout.Record`, as numpy arrays. Only the physics differs:
+
+- physics: ``mujoco.mj_step`` in float64 on the model of :func:`rollout.physics_model` (same
+  timestep, solver, iterations and servo scheme), one ``MjData`` per trial, the trial's own
+  friction; a velocity servo's torque is recomputed before every physics step from the joint
+  state (the numpy twin :func:`mjx_legs.core.servo.np_servo_torque`), a position servo takes its
+  target once per tick;
+- sensing and control: the very functions the MJX rollout traces (:func:`rollout.make_loop`),
+  jitted on the host and vmapped over the trials of a worker, one call per tick; the initial
+  pose and the sensor noise come from the same per-trial keys, so both engines draw the same
+  numbers.
+
+Trials are split into contiguous chunks over worker processes (one per core by default). A
+trial's result does not depend on the chunking: each trial has its own ``MjData`` and the
+controllers of different trials never interact.
+
+MuJoCo's own mass-matrix layout (``jacobian = "auto"``) is used whatever the settings say: it
+changes round-off only, and it is the faster layout for the C engine.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import copy
+import dataclasses
+import multiprocessing
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_legs.core import robots as rb
+from mjx_legs.core import rollout as ro
+from mjx_legs.core.servo import np_servo_torque
+
+C_JACOBIAN = "auto"
+
+
+def host_cores() -> int:
+    """Cores this process may run on (its affinity mask, which may be less than cpu_count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _chunks(n: int, k: int) -> list[tuple[int, int]]:
+    """(lo, hi) of ``min(k, n)`` contiguous, near-equal chunks of ``range(n)``."""
+    bounds = np.linspace(0, n, max(1, min(k, n)) + 1).round().astype(int)
+    return [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def run_trials(
+    robot: rb.Robot | rb.RobotSet,
+    settings: ro.Settings,
+    params: ro.TrialParams,
+    keys: jax.Array,
+    workers: int | None = None,
+) -> ro.Record:
+    """Run N trials on the C engine: the MJX rollout's inputs in, its Record out (numpy).
+
+    params: TrialParams with a leading trial axis N on every leaf; keys: (N,) JAX keys (typed
+    keys or raw uint32 key data). workers: processes (default: one per core, at most N);
+    1 runs in this process. Returns a :class:`rollout.Record` of numpy arrays, (N, T, ...).
+    """
+    params = jax.tree.map(np.asarray, params)
+    keys = np.asarray(jax.random.key_data(keys) if _typed(keys) else keys)
+    n = keys.shape[0]
+    workers = min(workers or host_cores(), n)
+    rset = rb.robot_set(robot)
+    if workers <= 1:
+        return _run_chunk(rset, settings, params, keys)
+    parts = _chunks(n, workers)
+    take = lambda lo, hi: jax.tree.map(lambda x: x[lo:hi], params)  # noqa: E731
+    ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
+    env = {"JAX_PLATFORMS": "cpu", "XLA_FLAGS": _worker_xla_flags()}
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # inherited by the spawned workers only while they start
+    try:
+        with concurrent.futures.ProcessPoolExecutor(len(parts), mp_context=ctx) as pool:
+            futures = [
+                pool.submit(_run_chunk, rset, settings, take(lo, hi), keys[lo:hi])
+                for lo, hi in parts
+            ]
+            records = [f.result() for f in futures]
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return jax.tree.map(lambda *xs: np.concatenate(xs), *records)
+
+
+def _typed(keys) -> bool:
+    return isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
+
+
+def _worker_xla_flags() -> str:
+    # One XLA thread per worker: the workers already fill the cores, one each.
+    extra = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    return f"{os.environ.get('XLA_FLAGS', '')} {extra}".strip()
+
+
+def _run_chunk(
+    rset: rb.RobotSet, settings: ro.Settings, params: ro.TrialParams, key_data: np.ndarray
+) -> ro.Record:
+    """The closed loop of one chunk of trials, in this process."""
+    first = rset.members[0]
+    n, n_legs = key_data.shape[0], first.n_legs
+    loop = ro.make_loop(rset, settings)
+    init = jax.jit(jax.vmap(loop.init))
+    control = jax.jit(jax.vmap(loop.control, in_axes=(0, 0, None, 0, 0)))
+    keys = jax.random.wrap_key_data(jnp.asarray(key_data))
+    qpos0, state, noise_keys = init(params, keys)
+    qpos0 = np.asarray(qpos0, np.float64)
+
+    c_settings = dataclasses.replace(settings, jacobian=C_JACOBIAN)
+    base = [ro.physics_model(r, c_settings) for r in rset.members]
+    body = np.asarray(params.body).astype(int)
+    models, datas = [], []
+    for i in range(n):
+        m = copy.deepcopy(base[body[i]])
+        m.geom_friction[:, 0] *= float(params.friction[i])
+        d = mujoco.MjData(m)
+        d.qpos[:] = qpos0[i]
+        models.append(m)
+        datas.append(d)
+
+    servo = jax.tree.map(lambda x: x[body], loop.servos)  # (N, ...) per trial
+    velocity = np.asarray(servo.velocity) > 0.5  # (N,)
+    vel_idx = np.flatnonzero(velocity)
+    pos_idx = np.flatnonzero(~velocity)
+    # (Nv, 1, 1) scalars and (Nv, 1, 3) damp: broadcast over (Nv, L, 3) joints
+    vservo = jax.tree.map(
+        lambda x: np.asarray(x, np.float64)[vel_idx].reshape(len(vel_idx), 1, -1), servo
+    )
+    implicit = settings.servo_scheme == "implicit"
+    ranges = loop.ranges
+    span = ranges[:, 1] - ranges[:, 0]
+    act = first.leg_actuators.ravel()
+    qadr, dadr = first.leg_qpos_adr.ravel(), first.leg_dof_adr.ravel()
+    touch_adr, root = first.touch_adr, first.root_body
+
+    T = settings.n_records
+    nq_rec = first.mj_model.nq if settings.record_qpos else 0
+    out = {
+        "pos": np.zeros((n, T, 3), np.float32),
+        "yaw": np.zeros((n, T), np.float32),
+        "up_z": np.zeros((n, T), np.float32),
+        "qpos": np.zeros((n, T, nq_rec), np.float32),
+    }
+    frames: dict[str, np.ndarray] = {}
+    force = np.zeros((n, n_legs))
+    q = np.zeros((len(vel_idx), n_legs * 3))
+    qd = np.zeros_like(q)
+
+    for k in range(settings.n_ticks):
+        targets = np.asarray(state.targets, np.float64)  # (N, L, 3)
+        # 1. physics with last tick's targets
+        for i in pos_idx:
+            datas[i].ctrl[act] = targets[i].ravel()
+            mujoco.mj_step(models[i], datas[i], nstep=settings.substeps)
+        if len(vel_idx):
+            vt = targets[vel_idx]
+            for _ in range(settings.substeps):
+                for j, i in enumerate(vel_idx):
+                    q[j] = datas[i].qpos[qadr]
+                    qd[j] = datas[i].qvel[dadr]
+                tau = np_servo_torque(
+                    vt, q.reshape(vt.shape), qd.reshape(vt.shape), span, vservo, implicit
+                ).reshape(len(vel_idx), -1)
+                for j, i in enumerate(vel_idx):
+                    datas[i].ctrl[act] = tau[j]
+                    mujoco.mj_step(models[i], datas[i])
+        for i, d in enumerate(datas):
+            force[i] = d.sensordata[touch_adr]
+        # 2-3. sensing and control (the MJX rollout's functions)
+        state, frame = control(params, noise_keys, k, force.astype(np.float32), state)
+        if (k + 1) % settings.record_every:
+            continue
+        r = k // settings.record_every
+        for i, d in enumerate(datas):
+            xmat = d.xmat[root]
+            out["pos"][i, r] = d.xpos[root]
+            out["yaw"][i, r] = np.arctan2(xmat[3], xmat[0])
+            out["up_z"][i, r] = xmat[8]
+            if nq_rec:
+                out["qpos"][i, r] = d.qpos
+        for name, x in frame.items():
+            x = np.asarray(x)
+            if name not in frames:
+                frames[name] = np.zeros((n, T, *x.shape[1:]), x.dtype)
+            frames[name][:, r] = x
+    return ro.Record(**out, **frames)
