@@ -107,9 +107,23 @@ def _summary(m: dict, names, amputation_time) -> dict:
     def fmt_time(x):
         return "never" if not np.isfinite(x) else f"{x:.1f} s"
 
-    out = {
-        "speed_pre": float(m["speed_pre"]),
-        "speed_end": float(m["speed_end"]),
+    # (label, metric, unit, format, what) of the speed lines, windows "pre" and "end"
+    motion = (
+        ("walking speed", "walk_speed", "m/s", "+.3f", " (along the body's heading)"),
+        ("net speed", "speed", "m/s", "+.3f", " (along the initial heading)"),
+        ("turn rate", "turn_rate", "deg/s", "+.1f", " (> 0: left)"),
+    )
+
+    def motion_lines(windows):
+        return [
+            f"  {label:<15}"
+            + ", ".join(f"{w} {m[f'{key}_{k}']:{f}} {unit}" for k, w in windows.items())
+            + what
+            for label, key, unit, f, what in motion
+        ]
+
+    out = {f"{key}_{k}": float(m[f"{key}_{k}"]) for _, key, *_ in motion for k in ("pre", "end")}
+    out |= {
         "gait_time": float(m["gait_time"]),
         "gait_pre": gaits.GAIT_CLASSES[int(m["gait_class_pre"])],
         "gait_end": gaits.GAIT_CLASSES[int(m["gait_class_end"])],
@@ -123,15 +137,12 @@ def _summary(m: dict, names, amputation_time) -> dict:
     lines = []
     if amputation_time is not None:
         out["readapt_time"] = float(m["readapt_time"])
-        lines += [
-            f"  forward speed  before amputation {m['speed_pre']:+.3f} m/s, "
-            f"last 3 s {m['speed_end']:+.3f} m/s",
+        lines += motion_lines({"pre": "before amputation", "end": "last 3 s"}) + [
             f"  gait formed    {fmt_time(m['gait_time'])} ({out['gait_pre']}); "
             f"re-formed {fmt_time(m['readapt_time'])} after the amputation ({out['gait_end']})",
         ]
     else:
-        lines += [
-            f"  forward speed  last 3 s {m['speed_end']:+.3f} m/s",
+        lines += motion_lines({"end": "last 3 s"}) + [
             f"  gait formed    {fmt_time(m['gait_time'])}; gait at the end: {out['gait_end']}",
         ]
     lines += [

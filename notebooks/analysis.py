@@ -93,8 +93,11 @@ fig = figures.draw("relative-phase", results)
 fig = figures.draw("alpha-distribution", results)
 
 # %% [markdown]
-# Forward speed over the last 3 s: intact, the amputated trials just before the amputation,
-# and after it by the number of legs lost (dotted: the 2 cm/s walking threshold).
+# Walking speed over 3 s windows, the body's velocity along its own current heading (green),
+# and beside it the net speed along the trial's initial heading (grey), which a robot that
+# turns while it walks makes smaller: intact (last 3 s), the amputated trials just before the
+# amputation, and after it (last 3 s) by the number of legs lost (dotted: the 2 cm/s walking
+# threshold, which the walking speed is read against).
 
 # %%
 fig = figures.draw("speed", results)
@@ -127,8 +130,9 @@ fig = figures.draw("gait-class", results)
 # ## Sensitivity
 #
 # If a sensitivity study (`sweeps/sensitivity.py`) is present: per robot and plane of the
-# learner's parameters, the fraction of trials forming a gait, the gait-formed time, speed,
-# converged alpha and re-adaptation after an amputation at each grid point.
+# learner's parameters, the fraction of trials forming a gait, the gait-formed time, the
+# walking speed and the net speed, converged alpha and re-adaptation after an amputation at
+# each grid point.
 
 # %%
 try:

@@ -19,8 +19,8 @@ Af 0.57, Bf 5e-3, noise 0.1). Each point runs intact and with an amputation at h
 random 1 .. n/2 legs lifted, model.md §5), ``trials`` seeds per point and condition. Group names
 are ``<plane>-<condition>-<field><value>...``: ``mjx-legs report`` reads the plane from the
 prefix and the axes from the trial coordinates that vary within it, and draws heatmaps of the
-outputs per point (fraction forming a gait, gait-formed time, speed, converged alpha,
-fraction re-forming a gait and re-adaptation time, each with its spread;
+outputs per point (fraction forming a gait, gait-formed time, walking speed and net speed,
+converged alpha, fraction re-forming a gait and re-adaptation time, each with its spread;
 mjx_legs/analysis/sensitivity.py and mjx_legs/presentation/sensitivity_figures.py).
 
 Options are the other sweeps' (mjx_legs.study.options.add_arguments); ``--trials`` sets the

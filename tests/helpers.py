@@ -66,6 +66,11 @@ def fake_results(table, n_series=2, n_time=5):
         shape = (n_series, n_time) + tuple({"xyz": 3, "leg": L, "neuron": 2}[d] for d in dims)
         res[f"s.{k}"] = rng.normal(size=shape).astype(np.float32)
     res["s.contact"] = res["s.contact"] > 0
+    # walking along the heading at least as fast as the net speed, turning either way
+    for w in ("pre", "end"):
+        walk = res["m.speed_end"] + np.abs(rng.normal(0, 0.02, n))
+        res[f"m.walk_speed_{w}"] = walk.astype(np.float32)
+        res[f"m.turn_rate_{w}"] = rng.normal(0.0, 10.0, n).astype(np.float32)
     return res
 
 
@@ -92,9 +97,10 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
     """A results Dataset of ``study`` on ``n_legs`` legs with chosen metrics.
 
     Keyword arguments set metrics: an array, or a function of the TrialTable returning one.
-    Defaults: every trial walks at 0.1 m/s, locks at 2 s into a trot-like pattern (strength
-    0.95), alpha 0.03 (+-2 %) on every leg, duty 0.5; amputated trials re-adapt in 1 s. Saved
-    series (first ``save_series`` trials per group) hold alpha = 0.03 with a small ripple.
+    Defaults: every trial walks straight at 0.1 m/s (walking speed and net speed; turn rate 0),
+    locks at 2 s into a trot-like pattern (strength 0.95), alpha 0.03 (+-2 %) on every leg, duty
+    0.5; amputated trials re-adapt in 1 s. Saved series (first ``save_series`` trials per group)
+    hold alpha = 0.03 with a small ripple.
     """
     table = tb.expand(study, n_legs)
     n, L = len(table), n_legs
@@ -103,6 +109,10 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
     phase = np.where(np.arange(L) % 2, np.pi, 0.0)  # alternating legs in antiphase
     rel = np.angle(np.exp(1j * (phase[:, None] - phase[None, :])))
     m = {
+        "walk_speed_pre": np.full(n, 0.1),
+        "walk_speed_end": np.full(n, 0.1),
+        "turn_rate_pre": np.zeros(n),
+        "turn_rate_end": np.zeros(n),
         "speed_pre": np.full(n, 0.1),
         "speed_end": np.full(n, 0.1),
         "heading_change": np.zeros(n),
@@ -167,6 +177,12 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
         "n_devices": 1,
     }
     return store.build_dataset(table, res, robots.leg_names(n_legs), times, attrs)
+
+
+def older_file(ds):
+    """``ds`` as a results file of an older version leaves it: without the metrics added since
+    (store.STAND_INS: the walking speed and the turn rate)."""
+    return ds.drop_vars([name for name in store.STAND_INS if name in ds.variables])
 
 
 def intact_study(trials=40, seconds=10.0, robots=(4,)):

@@ -64,8 +64,8 @@ ALPHA_DRIFT_MAX = 0.1
 # Claim 4 "within seconds": median re-adaptation time (onset of the new locked stretch after the
 # amputation) below 5 s, i.e. 7 CPG cycles, a third of the 15 s left after the amputation.
 READAPT_MAX_S = 5.0
-# Claims 4, 5: "walks forward" as in the summary table: not fell, not diverged, speed over the
-# last 3 s above 2 cm/s (summary.WALKING_MIN_SPEED).
+# Claims 4, 5: "walks forward" as in the summary table: not fell, not diverged, walking speed
+# (along the body's heading) over the last 3 s above 2 cm/s (summary.WALKING_MIN_SPEED).
 WALKING_MIN_SPEED = summary.WALKING_MIN_SPEED
 # Claim 5 "fast-only is unstable", two readings (the better one counts, see the module docstring):
 #  c1: alpha fluctuates more: the within-trial coefficient of variation of alpha over the last
@@ -151,10 +151,10 @@ PARTS = (
          "median re-adaptation time (never = censored at the time left)",
          "<=", READAPT_MAX_S, "s", measures.readapt_time),
     Part(4, "d", "most amputation patterns still walk forward",
-         f"fraction of amputated trials walking forward (> {WALKING_MIN_SPEED} m/s)",
+         f"fraction of amputated trials walking forward (walking speed > {WALKING_MIN_SPEED} m/s)",
          ">", MAJORITY, "%", measures.walking_after_amputation),
     Part(4, "e", "more slowly",
-         "median speed, amputated (last 3 s) minus intact",
+         "median walking speed, amputated (last 3 s) minus intact",
          "<", 0.0, "m/s", measures.speed_change),
     Part(5, "a", "adaptive alpha forms gaits faster than the fixed-alpha baseline",
          "median gait-formed time, adaptive minus fixed",
@@ -397,9 +397,14 @@ RULES_MARKDOWN = f"""## How the verdicts are computed
   {EXPECTED_GAIT_FRACTION:.0%} of intact trials in the expected class; narrow range = per-leg
   CV of converged alpha < {ALPHA_CV_MAX}; converged = drift between the last two
   {measures.DRIFT_WINDOW_S:g} s windows < {ALPHA_DRIFT_MAX:.0%}; within seconds = re-adaptation
-  < {READAPT_MAX_S:g} s; walking = speed over the last 3 s > {WALKING_MIN_SPEED} m/s, not fallen;
+  < {READAPT_MAX_S:g} s; walking = walking speed over the last 3 s > {WALKING_MIN_SPEED} m/s, not
+  fallen;
   unstable = alpha fluctuation ratio > 1 or fewer trials locked at the end; in phase = at least
   {IN_PHASE_FRACTION:.0%} of no-feedback trials classified in_phase.
+- Walking speed: the body's velocity along its own current heading (the root segment's +x
+  axis), averaged over the window: the study's "average walking speed once the robots had
+  moved forward". A robot that turns while it walks still walks (its net speed along the
+  initial heading, the summary tables' "net speed", is smaller).
 - Trials that fell or diverged count as no gait, not walking, not locked, and are left out of
   alpha, duty-factor and speed statistics. Definitions: mjx_legs/analysis/claims.py,
   mjx_legs/analysis/measures.py, mjx_legs/core/metrics.py, mjx_legs/core/gaits.py.

@@ -20,6 +20,7 @@ from mjx_legs.analysis import claims, measures
 from mjx_legs.analysis.claims import Results
 from mjx_legs.analysis.summary import horizon
 from mjx_legs.core import gaits, metrics
+from mjx_legs.study import store
 
 CLAIM_TOPICS = {
     1: "Gait formation",
@@ -314,8 +315,8 @@ def _explain_claim4(rows, results) -> list[str]:
     out.append(
         _sentence(
             p["d"],
-            f"Amputated trials walking forward (> {claims.WALKING_MIN_SPEED:g} m/s over the last "
-            "3 s, not fallen)",
+            f"Amputated trials walking forward (walking speed along the body's heading > "
+            f"{claims.WALKING_MIN_SPEED:g} m/s over the last 3 s, not fallen)",
             f"'most' needs more than {claims.MAJORITY:.0%}",
             _fraction_show,
         )
@@ -324,11 +325,23 @@ def _explain_claim4(rows, results) -> list[str]:
     out.append(
         _sentence(
             p["e"],
-            "Median speed change, after the amputation minus "
+            "Median walking speed change (along the body's heading), after the amputation minus "
             + ("the same trials before it" if paired else "intact trials"),
             "'more slowly' needs < 0",
         )
     )
+    robots = sorted({r["robot"] for r in _measured(p["d"] + p["e"])})
+    older = [  # the studies 4d and 4e read (measures.amputation_trials, intact_trials)
+        f"{ds.attrs.get('study_name', kind)} ({_legs(n)})"
+        for n in robots
+        for kind in ("amputation", "intact", "baselines")
+        if (ds := results.get(n, {}).get(kind)) is not None and store.lacking(ds)
+    ]
+    if older:
+        out.append(
+            f"Results files of an older version, without the walking speed: {_and(older)}; "
+            "their net speed along the initial heading stands in for it."
+        )
     return out
 
 

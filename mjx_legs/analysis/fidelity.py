@@ -10,6 +10,7 @@ import pathlib
 
 import numpy as np
 
+from mjx_legs.analysis.summary import MOTION
 from mjx_legs.core import gaits
 from mjx_legs.study import fidelity as ablation
 from mjx_legs.study import store
@@ -24,6 +25,11 @@ def expected_gaits(n_legs: int) -> tuple[str, ...]:
     return EXPECTED_GAIT.get(n_legs, EXPECTED_GAIT_LARGE)
 
 
+def _nan_stat(fn, x: np.ndarray) -> float:
+    """``fn`` (np.nanmean, np.nanstd) of x; NaN without a warning when nothing is finite."""
+    return float(fn(x)) if np.isfinite(x).any() else float("nan")
+
+
 def _circ_mean_deg(angles: np.ndarray) -> float:
     """Circular mean [deg] of angles [rad] (any shape)."""
     return float(np.degrees(np.angle(np.mean(np.exp(1j * np.asarray(angles))))))
@@ -32,16 +38,20 @@ def _circ_mean_deg(angles: np.ndarray) -> float:
 def cell_row(ds, group: str) -> dict:
     """The ablation's measures of one cell (a group of an intact results Dataset).
 
-    Fractions of each gait class (end window), speed (mean, sd, fraction > 0), median
+    Fractions of each gait class (end window); over the end window, mean and sd of the walking
+    speed [m/s] (along the body's heading, ``walk_speed_end``), of the net speed [m/s] (along
+    the initial heading, ``speed_end``) and of the turn rate [deg/s] (> 0: left,
+    ``turn_rate_end``), and the fraction walking forward (walking speed > 0); median
     gait-formed time (+inf counts as never), converged alpha and duty factor (means over legs
     and trials), and the circular-mean contralateral (L_j vs R_j) and ipsilateral (L_j vs
-    L_j+1) phase differences [deg], each averaged over the leg pairs.
+    L_j+1) phase differences [deg], each averaged over the leg pairs. ``note``: what a file of
+    an older version reads in place of the metrics it lacks ('' if none).
     """
     sel = ds.where(ds["group"] == group, drop=True)
     n_legs = ds.sizes["leg"]
     k = n_legs // 2
     cls = np.asarray(sel["gait_class_end"].values, int)
-    speed = np.asarray(sel["speed_end"].values, float)
+    motion = {k: np.asarray(store.metric(sel, name).values, float) for k, name in MOTION.items()}
     rel = np.asarray(sel["rel_phase_end"].values, float)  # (N, L, L)
     contra = rel[:, np.arange(k), np.arange(k) + k]
     ipsi = rel[:, np.arange(k - 1), np.arange(1, k)] if k > 1 else np.zeros((len(cls), 0))
@@ -55,9 +65,9 @@ def cell_row(ds, group: str) -> dict:
             np.isin(cls, [gaits.GAIT_CLASSES.index(g) for g in expected_gaits(n_legs)]).mean()
         ),
         **{f"frac_{g}": float((cls == i).mean()) for i, g in enumerate(gaits.GAIT_CLASSES)},
-        "speed_mean": float(np.nanmean(speed)),
-        "speed_sd": float(np.nanstd(speed)),
-        "forward": float(np.mean(speed > 0)),
+        **{f"{k}_mean": _nan_stat(np.nanmean, x) for k, x in motion.items()},
+        **{f"{k}_sd": _nan_stat(np.nanstd, x) for k, x in motion.items()},
+        "forward": float(np.mean(motion["walk_speed"] > 0)),
         "formed_median_s": float(np.median(gait_time)),
         "formed_frac": float(np.mean(np.isfinite(gait_time))),
         "alpha": float(np.nanmean(sel["alpha_end"].values)),
@@ -66,6 +76,7 @@ def cell_row(ds, group: str) -> dict:
         "contra_abs_deg": float(np.degrees(np.mean(np.abs(np.angle(np.exp(1j * contra)))))),
         "ipsi_deg": _circ_mean_deg(ipsi) if ipsi.size else float("nan"),
         "fell": float(np.mean(sel["fell"].values)),
+        "note": store.older_version_note(ds),
     }
     return row
 
@@ -88,20 +99,32 @@ def _top_gaits(r: dict) -> str:
     return ", ".join(f"{g} {f:.0%}" for f, g in fr[:3])
 
 
+def _mean_sd(r: dict, key: str, digits: int) -> str:
+    """'+0.123 ± 0.004' of a row's mean and sd of ``key``; '–' when not measured."""
+    mean, sd = r[f"{key}_mean"], r[f"{key}_sd"]
+    return f"{mean:+.{digits}f} ± {sd:.{digits}f}" if np.isfinite(mean) else "–"
+
+
 def markdown(rows: list[dict]) -> str:
-    """The ablation table in markdown (one row per robot and cell)."""
+    """The ablation table in markdown (one row per robot and cell), the notes of rows from
+    files of an older version (marked *) under it."""
     head = (
-        "| legs | cell | model | n | expected gait | classes (end window) | speed m/s | forward "
+        "| legs | cell | model | n | expected gait | classes (end window) | walking speed m/s "
+        "| forward | net speed m/s | turn °/s "
         "| formed (median, frac) | alpha | duty | contra | \\|contra\\| | ipsi |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
+        older = "\\*" if r.get("note") else ""
         lines.append(
             f"| {r['n_legs']} | {r['cell']} | {r['model']} | {r['trials']} | {r['expected']:.0%} "
-            f"| {_top_gaits(r)} | {r['speed_mean']:+.3f} ± {r['speed_sd']:.3f} "
-            f"| {r['forward']:.0%} | {r['formed_median_s']:.1f} s, {r['formed_frac']:.0%} "
+            f"| {_top_gaits(r)} | {_mean_sd(r, 'walk_speed', 3)}{older} "
+            f"| {r['forward']:.0%} | {_mean_sd(r, 'net_speed', 3)} | {_mean_sd(r, 'turn_rate', 1)} "
+            f"| {r['formed_median_s']:.1f} s, {r['formed_frac']:.0%} "
             f"| {r['alpha']:.3f} | {r['duty']:.2f} | {r['contra_deg']:+.0f}° "
             f"| {r['contra_abs_deg']:.0f}° | {r['ipsi_deg']:+.0f}° |"
         )
-    return head + "\n".join(lines) + "\n"
+    notes = [f"\\* {n}" for n in dict.fromkeys(r["note"] for r in rows if r.get("note"))]
+    text = head + "\n".join(lines) + "\n"
+    return text + ("\n" + "\n\n".join(notes) + "\n" if notes else "")

@@ -13,6 +13,10 @@ Which trials feed which claim
 - baselines: the trials of each learner mode (``mode`` coordinate) of the "baselines" results.
 - A trial that fell or diverged counts as "no gait formed" (gait times), "not walking" and
   "not locked"; it is left out of alpha, duty-factor and speed statistics (meaningless there).
+- Speed is the walking speed, the velocity along the body's current heading
+  (``walk_speed_end``, ``walk_speed_pre``); a results file of an older version, without it,
+  gives its net speed along the initial heading instead (``speed_*``,
+  :func:`mjx_legs.study.store.metric`), and the row's note says so.
 
 Statistics (all two-sided 95 %, :mod:`mjx_legs.analysis.stats` on scipy.stats)
 ------------------------------------------------------------------------------
@@ -45,6 +49,7 @@ import xarray as xr
 from mjx_legs.analysis import stats, summary
 from mjx_legs.analysis.summary import horizon
 from mjx_legs.core import gaits, metrics
+from mjx_legs.study import store
 
 # [s] claim 3's two windows (alpha's drift between them) and claim 5c1's window (alpha's
 # fluctuation within it): the steady-state window of the metrics.
@@ -389,30 +394,46 @@ def readapt_time(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
     return _time(readapt_times(ds), left, float(np.max(left)), src, note)
 
 
+def _older(*datasets: xr.Dataset | None) -> str:
+    """The notes of results files of an older version among ``datasets`` ('' if none)."""
+    notes = dict.fromkeys(store.older_version_note(d) for d in datasets if d is not None)
+    return "; ".join(x for x in notes if x)
+
+
+def walking_speed(ds: xr.Dataset, window: str = "end") -> np.ndarray:
+    """(n,) [m/s] walking speed (along the body's heading) of the trials of ``ds`` over the
+    window "pre" or "end"; a file of an older version gives its net speed (store.metric)."""
+    return np.asarray(store.metric(ds, f"walk_speed_{window}").values, float)
+
+
 def walking_after_amputation(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
-    """4d: the fraction of amputated trials walking forward (summary.walking)."""
+    """4d: the fraction of amputated trials walking forward (summary.walking: walking speed
+    along the body's heading above summary.WALKING_MIN_SPEED)."""
     ds, src = amputation_trials(res)
     if ds is None:
         return missing(src)
-    return _fraction(np.asarray(summary.walking(ds).values, bool), src)
+    return _fraction(np.asarray(summary.walking(ds).values, bool), src, _older(ds))
 
 
 def speed_change(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
-    """4e: median speed after the amputation minus the intact trials' median; without an
-    intact study, the median paired change of the same trials from the 3 s before it."""
+    """4e: median walking speed (along the body's heading) after the amputation minus the
+    intact trials' median; without an intact study, the median paired change of the same
+    trials from the 3 s before it."""
     ds, src = amputation_trials(res)
     if ds is None:
         return missing(src)
     intact, isrc = intact_trials(res)
     if intact is not None:
-        amp_speed = _finite(ds.speed_end.values[~_failed(ds)])
-        ref = _finite(intact.speed_end.values[~_failed(intact)])
+        amp_speed = _finite(walking_speed(ds)[~_failed(ds)])
+        ref = _finite(walking_speed(intact)[~_failed(intact)])
         n_pairs = min(len(amp_speed), len(ref))
-        return _median_difference(amp_speed, ref, f"{src} vs {isrc}", n_pairs)
+        m = _median_difference(amp_speed, ref, f"{src} vs {isrc}", n_pairs)
+        return dataclasses.replace(m, note=_older(ds, intact))
     ok = ~_failed(ds)
-    diff = _finite(ds.speed_end.values[ok] - ds.speed_pre.values[ok])
-    paired = _median(diff, src, note="no intact results: paired with speed_pre")
-    return dataclasses.replace(paired, measure="median paired speed change (end - before)")
+    diff = _finite(walking_speed(ds, "end")[ok] - walking_speed(ds, "pre")[ok])
+    note = "; ".join(x for x in ("no intact results: paired with walk_speed_pre", _older(ds)) if x)
+    paired = _median(diff, src, note=note)
+    return dataclasses.replace(paired, measure="median paired walking speed change (end - before)")
 
 
 # --- Claim 5: the baselines -------------------------------------------------------------------

@@ -16,8 +16,8 @@ import xarray as xr
 
 from mjx_legs.analysis import stats
 from mjx_legs.analysis.claims import Results
-from mjx_legs.analysis.summary import horizon
-from mjx_legs.study import schema
+from mjx_legs.analysis.summary import MOTION, horizon
+from mjx_legs.study import schema, store
 from mjx_legs.study import spec as st
 
 
@@ -38,7 +38,8 @@ PARAMETERS = {
 SENSITIVITY_OUTPUTS = (
     ("formed", "gait formed [fraction of trials]"),
     ("gait_time", "gait-formed time, median [s]"),
-    ("speed", "speed, last 3 s, median [m/s]"),
+    ("walk_speed", "walking speed, last 3 s, median [m/s]"),
+    ("net_speed", "net speed (initial heading), last 3 s, median [m/s]"),
     ("alpha", "converged alpha, median [1]"),
     ("reformed", "new gait after amputation [fraction]"),
     ("readapt_time", "re-adaptation time, median [s]"),
@@ -65,7 +66,10 @@ def sensitivity_table(ds: xr.Dataset) -> list[dict]:
     SENSITIVITY_OUTPUTS: the value and ``<key>_lo``/``<key>_hi`` (IQR of medians, Wilson
     interval of fractions). Gait and re-adaptation times are censored at the time left to
     observe ("never" counts as that time), alpha is the mean over legs of alpha_pre (the last
-    3 s before an amputation, or of the trial) so amputated legs do not enter.
+    3 s before an amputation, or of the trial) so amputated legs do not enter. Speeds over the
+    last 3 s [m/s]: the walking speed (along the body's heading, ``walk_speed_end``; a file of
+    an older version reads the net speed in its place) and the net speed (along the initial
+    heading, ``speed_end``); failed trials are left out.
     """
     h = horizon(ds)
     groups = list(dict.fromkeys(ds.group.values.tolist()))
@@ -91,8 +95,9 @@ def sensitivity_table(ds: xr.Dataset) -> list[dict]:
         row["gait_time"], row["gait_time_lo"], row["gait_time_hi"] = median_iqr(
             np.where(formed, gt, h)
         )
-        speed = np.where(failed, np.nan, sel.speed_end.values)
-        row["speed"], row["speed_lo"], row["speed_hi"] = median_iqr(speed)
+        for key in ("walk_speed", "net_speed"):
+            speed = np.where(failed, np.nan, store.metric(sel, MOTION[key]).values)
+            row[key], row[f"{key}_lo"], row[f"{key}_hi"] = median_iqr(speed)
         alpha = np.where(failed, np.nan, sel.alpha_pre.values.mean(axis=1))
         row["alpha"], row["alpha_lo"], row["alpha_hi"] = median_iqr(alpha)
         nan3 = (math.nan, math.nan, math.nan)

@@ -2,10 +2,16 @@
 
 Groups: the ``group`` coordinate (``Dataset.groupby``), rows in the order the groups first
 appear in the file.
-Walking: a trial walks if it did not fall, did not diverge and its forward speed over the
-last 3 s (``speed_end``, after the amputation if there was one) exceeds WALKING_MIN_SPEED.
-Speed: mean of ``speed_end`` over the trials with a finite speed, with the half-width of its
-95 % Student t interval (:func:`mjx_legs.analysis.stats.mean_ci`).
+Walking: a trial walks if it did not fall, did not diverge and its walking speed over the
+last 3 s (``walk_speed_end``: velocity along the body's current heading, after the amputation if
+there was one) exceeds WALKING_MIN_SPEED.
+Speeds and turn rate, each over the last 3 s: mean over the trials with a finite value, with the
+half-width of its 95 % Student t interval (:func:`mjx_legs.analysis.stats.mean_ci`), of the
+walking speed ``walk_speed_end`` [m/s], the net speed ``speed_end`` [m/s] (displacement along
+the trial's initial heading per second: a robot that turns while it walks has a smaller one) and
+the turn rate ``turn_rate_end`` [deg/s] (> 0: to the left). A file of an older version, without
+the walking speed, reads the net speed in its place (:func:`mjx_legs.study.store.metric`); its
+rows carry a ``note`` that the table prints under it.
 Gait-formed time: Kaplan-Meier median of ``gait_time``
 (:func:`mjx_legs.analysis.stats.time_to_event`),
 a trial that never formed a gait (+inf) right-censored at the trial's length (:func:`horizon`);
@@ -29,15 +35,15 @@ from mjx_legs.analysis import stats
 from mjx_legs.core.gaits import GAIT_CLASSES
 from mjx_legs.study import store
 
-# [m/s] a walking robot moves forward faster than this over the last 3 s: 2 cm/s, about a
-# tenth of the 6-legged robot's intact speed and well above the drift of a robot that only
-# treads in place.
+# [m/s] a walking robot's walking speed (along its heading) over the last 3 s exceeds this:
+# 2 cm/s, about a tenth of the 6-legged robot's intact speed and well above the drift of a robot
+# that only treads in place.
 WALKING_MIN_SPEED = 0.02
 
 
 def walking(ds: xr.Dataset) -> xr.DataArray:
-    """(trial,) bool: not fell, not diverged and speed_end > WALKING_MIN_SPEED."""
-    return ~ds.fell & ~ds.diverged & (ds.speed_end > WALKING_MIN_SPEED)
+    """(trial,) bool: not fell, not diverged and walk_speed_end > WALKING_MIN_SPEED."""
+    return ~ds.fell & ~ds.diverged & (store.metric(ds, "walk_speed_end") > WALKING_MIN_SPEED)
 
 
 def horizon(ds: xr.Dataset) -> float:
@@ -66,8 +72,11 @@ def summarize(ds: xr.Dataset) -> list[dict]:
     return [rows[label] for label in dict.fromkeys(ds.group.values.tolist())]  # file order
 
 
+# The motion columns of the summary and fidelity tables: row key -> the metric it reads.
+MOTION = {"walk_speed": "walk_speed_end", "net_speed": "speed_end", "turn_rate": "turn_rate_end"}
+
+
 def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
-    speed, _, speed_hi = stats.mean_ci(g.speed_end.values)
     gait = stats.time_to_event(g.gait_time.values, h)
     classes = np.bincount(g.gait_class_end.values.astype(int), minlength=len(GAIT_CLASSES))
     row = {
@@ -75,8 +84,11 @@ def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
         "group": str(g.group.values[0]),
         "trials": int(g.sizes["trial"]),
         "walking": float(walking(g).mean()),
-        "speed": speed,
-        "speed_ci": speed_hi - speed,  # half-width of the t interval
+    }
+    for key, name in MOTION.items():
+        mean, _, hi = stats.mean_ci(store.metric(g, name).values)
+        row[key], row[f"{key}_ci"] = mean, hi - mean  # half-width of the t interval
+    row |= {
         "formed": gait.formed,
         "gait_time_median": gait.median,
         "classes": {GAIT_CLASSES[i]: int(c) for i, c in enumerate(classes) if c},
@@ -86,6 +98,8 @@ def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
     if amputated.any():
         left = h - g.amputation_time.values[amputated]
         row["readapt_median"] = stats.time_to_event(readapt[amputated], left).median
+    if note := store.older_version_note(g):
+        row["note"] = note
     return row
 
 
@@ -102,14 +116,25 @@ def _time(x: float) -> str:
     return "never" if not np.isfinite(x) else f"{x:.1f} s"
 
 
+def _mean(row: dict, key: str, digits: int) -> str:
+    """'+0.123 ± 0.004' of a row's mean and CI half-width; '-' when not measured."""
+    mean, ci = row[key], row[f"{key}_ci"]
+    if not np.isfinite(mean):
+        return "-"
+    return f"{mean:+.{digits}f}" + (f" ± {ci:.{digits}f}" if np.isfinite(ci) else "")
+
+
 def format_table(rows: list[dict]) -> str:
-    """A plain-text table of summary rows."""
+    """A plain-text table of summary rows; the notes of rows from older files (marked *)
+    under it."""
     header = (
         "legs",
         "group",
         "trials",
         "walking",
-        "speed [m/s]",
+        "walking speed [m/s]",
+        "net speed [m/s]",
+        "turn [deg/s]",
         "formed",
         "gait t50",
         "re-adapt t50",
@@ -123,7 +148,9 @@ def format_table(rows: list[dict]) -> str:
                 r["group"],
                 str(r["trials"]),
                 f"{r['walking']:.0%}",
-                f"{r['speed']:+.3f} ± {r['speed_ci']:.3f}",
+                _mean(r, "walk_speed", 3) + ("*" if "note" in r else ""),
+                _mean(r, "net_speed", 3),
+                _mean(r, "turn_rate", 1),
                 f"{r['formed']:.0%}",
                 _time(r["gait_time_median"]),
                 _time(r["readapt_median"]) if "readapt_median" in r else "-",
@@ -132,4 +159,6 @@ def format_table(rows: list[dict]) -> str:
         )
     widths = [max(len(x) for x in col) for col in zip(header, *lines, strict=True)]
     fmt = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))  # noqa: E731
-    return "\n".join([fmt(header), fmt(["-" * w for w in widths])] + [fmt(x) for x in lines])
+    notes = [f"* {n}" for n in dict.fromkeys(r["note"] for r in rows if "note" in r)]
+    body = [fmt(header), fmt(["-" * w for w in widths])] + [fmt(x) for x in lines]
+    return "\n".join(body + notes)

@@ -17,7 +17,8 @@ from mjx_legs.study import store
 
 
 def figure(rows: list[dict], path: pathlib.Path) -> pathlib.Path:
-    """Two heatmaps, cells x robots: fraction of trials in the expected gait, and mean speed."""
+    """Two heatmaps, cells x robots: fraction of trials in the expected gait, and mean walking
+    speed (along the body's heading)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -30,7 +31,7 @@ def figure(rows: list[dict], path: pathlib.Path) -> pathlib.Path:
     fig, axes = plt.subplots(1, 2, figsize=(2.2 + 1.3 * len(legs) * 2, 0.42 * len(names) + 1.6))
     for ax, key, title, cmap, lim in (
         (axes[0], "expected", "fraction in the expected gait", "viridis", (0, 1)),
-        (axes[1], "speed_mean", "mean forward speed [m/s]", "RdBu", None),
+        (axes[1], "walk_speed_mean", "mean walking speed [m/s]", "RdBu", None),
     ):
         z = np.array(
             [[grid[(n, k)][key] if (n, k) in grid else np.nan for k in legs] for n in names]
@@ -61,7 +62,8 @@ def diagram_figure(
     window_s: float = 4.0,
 ) -> pathlib.Path:
     """Stance/swing diagrams of the first saved trial of some cells, one row per robot, over
-    the last ``window_s`` seconds, each titled with the trial's gait class and speed."""
+    the last ``window_s`` seconds, each titled with the trial's gait class and walking speed
+    (last 3 s, along the body's heading)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -94,10 +96,8 @@ def diagram_figure(
                 window=(t[-1] - window_s, t[-1]),
             )  # fmt: skip
             cls = gaits.GAIT_CLASSES[int(ds["gait_class_end"].values[trial])]
-            ax.set_title(
-                f"{n} legs, {cell}: {cls}, {float(ds['speed_end'].values[trial]):+.2f} m/s",
-                fontsize=9,
-            )
+            speed = float(store.metric(ds, "walk_speed_end").values[trial])
+            ax.set_title(f"{n} legs, {cell}: {cls}, {speed:+.2f} m/s", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

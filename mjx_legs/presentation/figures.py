@@ -25,6 +25,7 @@ from mjx_legs.analysis.claims import Results
 from mjx_legs.analysis.summary import horizon
 from mjx_legs.core import gaits, metrics
 from mjx_legs.presentation import plots
+from mjx_legs.study import store
 
 BASELINE_MODES = ("adaptive", "fixed", "slow_only", "fast_only", "none")
 MODE_LABELS = {
@@ -282,7 +283,8 @@ def alpha_distribution_figure(results: Results) -> plt.Figure:
 
 
 def speed_figure(results: Results) -> plt.Figure:
-    """Forward speed over trials: intact, amputated before and after the amputation, and by
+    """Walking speed (along the body's heading) over trials, with the net speed (along the
+    initial heading) beside it: intact, amputated before and after the amputation, and by
     number of legs lost; one panel per robot."""
     robots = _robots_with_trials(results)
     if not robots:
@@ -291,28 +293,38 @@ def speed_figure(results: Results) -> plt.Figure:
     for ax, n in zip(axes, robots, strict=False):
         intact, _ = measures.intact_trials(results[n])
         amp, _ = measures.amputation_trials(results[n])
-        data, labels = [], []
+        conditions = []  # (trials, window, which of them, label)
         if intact is not None:
             ok = ~(intact.fell.values | intact.diverged.values)
-            data.append(intact.speed_end.values[ok])
-            labels.append("intact")
+            conditions.append((intact, "end", ok, "intact"))
         if amp is not None:
             ok = ~(amp.fell.values | amp.diverged.values)
-            data.append(amp.speed_pre.values[ok])
-            labels.append("before\namp.")
-            lost = amp.n_amputated.values[ok]
-            for k in np.unique(lost):
-                data.append(amp.speed_end.values[ok][lost == k])
-                labels.append(f"{k} lost")
-        x = np.arange(len(data))
-        _boxes(ax, data, x, "tab:green", "trials (not fallen)", width=0.6)
+            conditions.append((amp, "pre", ok, "before\namp."))
+            lost = amp.n_amputated.values
+            for k in np.unique(lost[ok]):
+                conditions.append((amp, "end", ok & (lost == k), f"{k} lost"))
+        walk = [store.metric(d, f"walk_speed_{w}").values[m] for d, w, m, _ in conditions]
+        net = [d[f"speed_{w}"].values[m] for d, w, m, _ in conditions]
+        labels = [lab for *_, lab in conditions]
+        older = [
+            d.attrs.get("study_name", "results")
+            for d in (intact, amp)
+            if d is not None and store.lacking(d)
+        ]
+        x = np.arange(len(walk))
+        _boxes(ax, walk, x - 0.2, "tab:green", "walking speed (body's heading)")
+        _boxes(ax, net, x + 0.2, "0.6", "net speed (initial heading)")
         ax.axhline(claims.WALKING_MIN_SPEED, color="k", ls=":", lw=1, label="walking threshold")
         ax.axhline(0.0, color="0.6", lw=0.8)
-        counts = [f"{lab}\n({np.isfinite(d).sum()})" for lab, d in zip(labels, data, strict=True)]
-        ax.set_xticks(x, counts, fontsize="x-small" if len(data) > 6 else "small")
-        ax.set_xlabel("condition (trials)")
-        ax.set_ylabel("forward speed, last 3 s [m/s]")
-        ax.set_title(f"{n} legs")
+        counts = [f"{lab}\n({np.isfinite(d).sum()})" for lab, d in zip(labels, walk, strict=True)]
+        ax.set_xticks(x, counts, fontsize="x-small" if len(walk) > 6 else "small")
+        ax.set_xlabel("condition (trials not fallen)")
+        ax.set_ylabel("speed over the 3 s window [m/s]")
+        if older:  # files of an older version: their walking speed is the net speed
+            ax.set_title(f"{n} legs ({', '.join(older)}: older file, walking = net speed)",
+                         fontsize="small")  # fmt: skip
+        else:
+            ax.set_title(f"{n} legs")
         _outside_legend(ax)
     return fig
 
@@ -505,7 +517,11 @@ FIGURES: dict[str, tuple[Callable[[Results], plt.Figure], str]] = {
         alpha_distribution_figure,
         "converged alpha per leg, intact vs. the remaining legs after an amputation",
     ),
-    "speed": (speed_figure, "forward speed, intact vs. amputated (by legs lost)"),
+    "speed": (
+        speed_figure,
+        "walking speed (along the body's heading) and net speed (along the initial heading), "
+        "intact vs. amputated (by legs lost)",
+    ),
     "gait-time": (
         gait_time_figure,
         "gait-formed time: adaptive vs fixed alpha vs slow-only vs fast-only vs no feedback",

@@ -20,7 +20,9 @@ JSON is read as before (a name starting with "sensitivity", or groups named like
 (``<plane>-intact-...``), make a sensitivity study; several learner modes make a baselines study;
 adaptive groups only make an amputation study if some group amputates, else an intact one), and
 the note says so. Per kind and robot a file that records its kind wins, then one named after the
-kind, then the one with the most trials; the others are listed as ignored.
+kind, then the one with the most trials; the others are listed as ignored. A file written before
+the walking speed was stored (no ``walk_speed_end``) is read with its net speed in its place
+(:func:`mjx_legs.study.store.metric`), and a note says so.
 """
 
 from __future__ import annotations
@@ -112,6 +114,7 @@ def find_results(results_dir: str | pathlib.Path) -> Found:
             with xr.open_dataset(path, engine="h5netcdf") as ds:
                 attrs, n_trials = dict(ds.attrs), ds.sizes.get("trial", 0)
                 n_legs = int(attrs.get("n_legs", ds.sizes.get("leg", 0)))
+                older = store.older_version_note(ds)
         except (OSError, ValueError) as e:
             notes.append(f"{path.name}: unreadable ({e})")
             continue
@@ -122,6 +125,8 @@ def find_results(results_dir: str | pathlib.Path) -> Found:
                 f"{attrs.get('study_name')!r}, study_kind {attrs.get('study_kind', '')!r})"
             )
             continue
+        if older:
+            notes.append(f"{path.name}: {older}")
         candidates.setdefault((kind, n_legs), []).append((rank.index(how), -n_trials, path))
     files: dict[str, dict[int, pathlib.Path]] = {}
     for (kind, n), items in sorted(candidates.items()):

@@ -2,7 +2,7 @@
 
 Why xarray + netCDF (HDF5, through h5netcdf): every array carries named axes (``trial``,
 ``leg``, ``time``, ...) and coordinates (each trial's seed, mode, rates, noise, amputation
-pattern, friction...), so selections read ``ds.speed_end.where(ds.mode == "fixed")`` instead of
+pattern, friction...), so selections read ``ds.walk_speed_end.where(ds.mode == "fixed")`` instead of
 index bookkeeping; the study spec, versions and model hash travel inside the file as
 attributes; files open lazily (only the variables touched are read, so a 500-trial file with
 time series loads in milliseconds); and netCDF/HDF5 is a standard format that any language
@@ -18,7 +18,10 @@ Coordinates on ``trial``: every column of :class:`mjx_legs.study.table.TrialTabl
   A trial without a disabled leg (``n_amputated`` 0, ``pattern`` "") has no amputation; its
   amputation_time and amputation_mode are its group's settings and had no effect.
 Data variables: the per-trial metrics of :func:`mjx_legs.core.metrics.trial_metrics` on (trial,),
-  (trial, leg) or (trial, leg, leg2); time series of the saved trials on (series, time, ...):
+  (trial, leg) or (trial, leg, leg2), with their ``units`` (METRIC_UNITS): walk_speed_pre,
+  walk_speed_end [m/s] (along the body's current heading), turn_rate_pre, turn_rate_end
+  [deg/s], speed_pre, speed_end [m/s] (net displacement along the initial heading), ...;
+  time series of the saved trials on (series, time, ...):
   pos (xyz), yaw, up_z, o (leg, neuron), alpha, load, f_pred, error, expected, contact, active.
   ``series`` holds the global trial index of each saved trial (``ds.alpha.sel(series=12)``);
   ``time`` [s] the record times kept (every ``series_every``-th record).
@@ -31,6 +34,12 @@ Chunk files ``<out>/<study>-legs<n>.chunks/chunk-00012-<key>.npz`` (numpy ``.npz
 ``trial`` (n,), ``m.<metric>`` (n, ...), ``series_trial`` (s,), ``s.<field>`` (s, T', ...) and
 ``key``. Written to a temporary name and moved into place with ``os.replace``, so a chunk file
 either exists complete or not at all.
+
+Files of an older version lack the metrics added since (STAND_INS: the walking speed and the
+turn rate): :func:`load` warns of them (:class:`OlderFileWarning`), analyses read metrics
+through :func:`metric`, which gives such a file's stand-in (the net speed along the initial
+heading for the walking speed, NaN for the turn rate), and :func:`older_version_note` says so
+in a table's notes.
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ from __future__ import annotations
 import os
 import pathlib
 import tempfile
+import warnings
 
 import numpy as np
 import xarray as xr
@@ -67,6 +77,10 @@ SERIES_DIMS = {
 SERIES_UNITS = {"pos": "m", "yaw": "rad"}
 
 METRIC_UNITS = {
+    "walk_speed_pre": "m/s",
+    "walk_speed_end": "m/s",
+    "turn_rate_pre": "deg/s",
+    "turn_rate_end": "deg/s",
     "speed_pre": "m/s",
     "speed_end": "m/s",
     "heading_change": "rad",
@@ -76,6 +90,14 @@ METRIC_UNITS = {
     "rel_phase_end": "rad",
     "wave_lag_pre": "rad",
     "wave_lag_end": "rad",
+}
+# Metrics that files of an older version lack, with the variable read in their place (None:
+# NaN): the walking speed falls back to the net speed along the initial heading.
+STAND_INS = {
+    "walk_speed_pre": "speed_pre",
+    "walk_speed_end": "speed_end",
+    "turn_rate_pre": None,
+    "turn_rate_end": None,
 }
 
 
@@ -192,6 +214,54 @@ def _metric_attrs(name: str) -> dict:
     return attrs
 
 
+# --- Files of an older version ---------------------------------------------------------------
+
+
+class OlderFileWarning(UserWarning):
+    """A results file of an older version lacks a metric; its stand-in is read (``metric``)."""
+
+
+def lacking(ds: xr.Dataset) -> tuple[str, ...]:
+    """The metrics of STAND_INS that ``ds`` lacks (a file of an older version); () if none."""
+    return tuple(name for name in STAND_INS if name not in ds.variables)
+
+
+def older_version_note(ds: xr.Dataset) -> str:
+    """'' for a file with every metric; else what is read in place of those it lacks, e.g.
+    "intact: a results file of an older version, without walk_speed_*, turn_rate_*; the walking
+    speed reads speed_* (net speed along the initial heading); turn_rate_*: not measured"."""
+    missing = lacking(ds)
+    if not missing:
+        return ""
+
+    def names(metrics):  # walk_speed_pre, walk_speed_end -> walk_speed_*
+        return ", ".join(dict.fromkeys(f"{m.rsplit('_', 1)[0]}_*" for m in metrics))
+
+    text = f"{ds.attrs.get('study_name', 'results')}: a results file of an older version"
+    text += f", without {names(missing)}"
+    if read := [STAND_INS[m] for m in missing if STAND_INS[m]]:
+        text += f"; the walking speed reads {names(read)} (net speed along the initial heading)"
+    if nan := [m for m in missing if not STAND_INS[m]]:
+        text += f"; {names(nan)}: not measured"
+    return text
+
+
+def metric(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """``ds[name]``; for a metric of STAND_INS that ``ds`` lacks (a file of an older version),
+    its stand-in on (trial,) (NaN where there is none). ``load`` warns of such a file, and the
+    tables that read it print ``older_version_note``."""
+    if name in ds.variables or name not in STAND_INS:
+        return ds[name]
+    stand_in = STAND_INS[name]
+    if stand_in is None:
+        values = np.full(ds.sizes["trial"], np.nan)
+        out = xr.DataArray(values, coords={"trial": ds["trial"].values}, dims=("trial",))
+    else:
+        out = ds[stand_in].copy()
+    out.attrs = dict(_metric_attrs(name), comment=f"older file, stand-in: {stand_in or 'NaN'}")
+    return out.rename(name)
+
+
 def write_dataset(ds: xr.Dataset, path: pathlib.Path) -> pathlib.Path:
     """Write ``ds`` to netCDF (h5netcdf) atomically; returns ``path``."""
     path = pathlib.Path(path)
@@ -208,9 +278,12 @@ def load(path: str | os.PathLike, lazy: bool = True) -> xr.Dataset:
     """Open a results file: ``ds = mjx_legs.study.store.load("results/intact-legs6.nc")``.
 
     Lazy by default (variables are read when used); ``lazy=False`` reads everything and closes
-    the file.
+    the file. A file of an older version, without metrics added since (STAND_INS), is read as
+    it is, with an OlderFileWarning: analyses read their stand-ins (``metric``).
     """
     ds = xr.open_dataset(path, engine="h5netcdf")
+    if note := older_version_note(ds):
+        warnings.warn(f"{path}: {note}", OlderFileWarning, stacklevel=2)
     if lazy:
         return ds
     with ds:

@@ -16,6 +16,7 @@ from tests.helpers import (
     by_mode,
     fake_dataset,
     intact_study,
+    older_file,
     part,
 )
 
@@ -122,7 +123,7 @@ def test_claim4_known_answers():
         amputation_study(),
         alpha_end=lambda t: np.full((len(t), 4), 0.04),
         duty_end=lambda t: np.full((len(t), 4), 0.6),
-        speed_end=0.05,
+        walk_speed_end=0.05,
         alpha_pre=lambda t: np.full((len(t), 4), 0.03),
     )
     intact = fake_dataset(intact_study())
@@ -137,7 +138,7 @@ def test_claim4_known_answers():
         alpha_pre=lambda t: np.full((len(t), 4), 0.03),
         duty_end=lambda t: np.full((len(t), 4), 0.4),
         readapt_time=lambda t: np.full(len(t), np.inf),
-        speed_end=-0.05,
+        walk_speed_end=-0.05,
     )
     rows = claims.evaluate({4: {"intact": intact, "amputation": down}})
     assert part(rows, 4, "c")["text"].startswith("never")
@@ -154,9 +155,39 @@ def test_claim4_only_remaining_legs_count():
 
     ds = fake_dataset(amputation_study(), alpha_end=alpha_end, alpha_pre=np.full((40, 4), 0.03))
     assert part(claims.evaluate({4: {"amputation": ds}}), 4, "a")["verdict"] == "reproduced"
-    # without an intact study, "more slowly" pairs each trial with its speed before
+    # without an intact study, "more slowly" pairs each trial with its walking speed before
     row = part(claims.evaluate({4: {"amputation": ds}}), 4, "e")
     assert "paired" in row["measure"] and row["verdict"] == "not reproduced"  # equal speeds
+
+
+def test_claim4_reads_the_walking_speed_along_the_heading():
+    # circling robots: walking at 0.08 m/s along their heading, going nowhere along the initial
+    # one; they walk forward, more slowly than the intact trials' 0.1 m/s
+    circling = dict(walk_speed_end=0.08, speed_end=0.0, turn_rate_end=30.0)
+    ds = fake_dataset(amputation_study(), **circling)
+    rows = claims.evaluate({4: {"intact": fake_dataset(intact_study()), "amputation": ds}})
+    assert part(rows, 4, "d")["value"] == 1.0 and part(rows, 4, "d")["verdict"] == "reproduced"
+    assert part(rows, 4, "e")["value"] == pytest.approx(-0.02)
+    assert "walking speed" in part(rows, 4, "d")["measure"]
+    # walking backward along the heading is not walking forward, whatever the net speed
+    backward = fake_dataset(amputation_study(), walk_speed_end=-0.05, speed_end=0.05)
+    row = part(claims.evaluate({4: {"amputation": backward}}), 4, "d")
+    assert row["value"] == 0.0 and row["verdict"] == "not reproduced"
+
+
+def test_claims_of_an_older_file_read_the_net_speed_with_a_note():
+    # a file without walk_speed: its net speed stands in, and the rows say so
+    ds = older_file(fake_dataset(amputation_study(), walk_speed_end=-0.05, speed_end=0.05))
+    intact = older_file(fake_dataset(intact_study()))
+    rows = claims.evaluate({4: {"intact": intact, "amputation": ds}})
+    d, e = part(rows, 4, "d"), part(rows, 4, "e")
+    assert d["value"] == 1.0 and e["value"] == pytest.approx(-0.05)  # speed_end 0.05 vs 0.1
+    for row in (d, e):
+        assert "older version" in row["note"] and "reads speed_*" in row["note"], row["note"]
+    paired = part(claims.evaluate({4: {"amputation": ds}}), 4, "e")
+    assert "paired" in paired["measure"] and "older version" in paired["note"]
+    current = claims.evaluate({4: {"amputation": fake_dataset(amputation_study())}})
+    assert "older" not in part(current, 4, "d")["note"]
 
 
 def test_claim5_and_6_known_answers():

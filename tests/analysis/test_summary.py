@@ -33,14 +33,49 @@ def test_dataset_round_trip_and_summary(tmp_path):
     assert st.loads(back.attrs["study"], fmt="json") == s
     assert store.read_attr(path, "n_legs") == 4 and store.read_attr(tmp_path / "no.nc", "x") is None
 
+    for name, unit in (("walk_speed_end", "m/s"), ("speed_end", "m/s"), ("turn_rate_end", "deg/s")):
+        assert back[name].attrs["units"] == unit, name
+
     rows = summary.summarize(back)
     assert [r["group"] for r in rows] == ["intact", "amp", "fixed"]
     walk = summary.walking(back).values
     assert not walk[1]  # fell
+    np.testing.assert_array_equal(
+        walk, ~back.fell.values & (back.walk_speed_end.values > summary.WALKING_MIN_SPEED)
+    )
     assert rows[0]["walking"] == pytest.approx(walk[:3].mean())
+    for key, name in summary.MOTION.items():  # means over the group's trials
+        assert rows[0][key] == pytest.approx(float(back[name][:3].mean()), rel=1e-5), key
+        assert rows[0][f"{key}_ci"] > 0, key
     assert "readapt_median" in rows[1] and "readapt_median" not in rows[0]
+    assert not any("note" in r for r in rows)
     table = summary.format_table(rows)
-    assert "legs" in table.splitlines()[0] and len(table.splitlines()) == 5
+    header = table.splitlines()[0]
+    assert "legs" in header and len(table.splitlines()) == 5
+    assert "walking speed [m/s]" in header and "net speed" in header and "turn [deg/s]" in header
+    assert f"{rows[0]['turn_rate']:+.1f} ± {rows[0]['turn_rate_ci']:.1f}" in table.splitlines()[2]
+
+
+def test_summary_of_an_older_file_reads_the_net_speed(tmp_path):
+    """A results file without walk_speed (an older version): its net speed stands in for the
+    walking speed, the turn rate is not measured, and the table says so under it."""
+    s = small_study()
+    t = tb.expand(s, 4)
+    res = {k: v for k, v in fake_results(t).items() if k[2:] not in store.STAND_INS}
+    attrs = {"study": st.to_json(s), "n_legs": 4, "study_name": "small"}
+    ds = store.build_dataset(t, res, ("L1", "L2", "R1", "R2"), np.arange(5) * 0.1, attrs)
+    path = store.write_dataset(ds, tmp_path / "small-legs4.nc")
+    assert store.lacking(ds) == tuple(store.STAND_INS)
+    with pytest.warns(store.OlderFileWarning, match="small: a results file of an older version"):
+        rows = summary.summarize_files({4: path})
+    walk = summary.walking(ds).values
+    np.testing.assert_array_equal(walk, ~ds.fell.values & (ds.speed_end.values > 0.02))
+    assert rows[0]["walk_speed"] == rows[0]["net_speed"]
+    assert np.isnan(rows[0]["turn_rate"])
+    assert all("reads speed_*" in r["note"] for r in rows)
+    lines = summary.format_table(rows).splitlines()
+    assert len(lines) == 6 and lines[-1].startswith("* small: a results file of an older")
+    assert "*" in lines[2] and " - " in lines[2]  # the stand-in marked, no turn rate
 
 
 def test_converged_alpha():

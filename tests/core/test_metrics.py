@@ -180,6 +180,102 @@ def test_forward_speed_rotated_heading():
     assert np.isnan(float(M.forward_speed(pos, psi, t, 2.0, 2.0)))
 
 
+def walking_speed_reference(pos, yaw, t, i0, i1):
+    """Plain numpy, one step at a time: each step between records i0 .. i1 projected on the
+    heading halfway through it (its start plus half the wrapped turn), summed, per second."""
+    total = 0.0
+    for k in range(i0, i1):
+        half = yaw[k] + 0.5 * np.angle(np.exp(1j * (yaw[k + 1] - yaw[k])))
+        step = pos[k + 1, :2] - pos[k, :2]
+        total += step[0] * np.cos(half) + step[1] * np.sin(half)
+    return total / (t[i1] - t[i0])
+
+
+def turn_rate_reference(yaw, t, i0, i1):
+    """Plain numpy: the unwrapped heading's change from record i0 to i1 [deg] per second."""
+    unwrapped = np.unwrap(yaw.astype(np.float64))
+    return np.degrees(unwrapped[i1] - unwrapped[i0]) / (t[i1] - t[i0])
+
+
+def track(t, heading, speed, lateral=0.0):
+    """Body positions (T, 3) [m] and headings (T,) [rad, wrapped to (-pi, pi]] of a robot whose
+    heading is ``heading`` (T,) [rad] and which moves ``speed`` [m/s] along its heading and
+    ``lateral`` [m/s] to its left (each () or (T-1,) per step): each step taken along the
+    heading halfway through it."""
+    mid = 0.5 * (heading[1:] + heading[:-1])
+    speed, lateral = (np.asarray(x, float)[..., None] for x in (speed, lateral))
+    step = (speed * np.stack([np.cos(mid), np.sin(mid)], 1)
+            + lateral * np.stack([-np.sin(mid), np.cos(mid)], 1)) * np.diff(t)[:, None]  # fmt: skip
+    xy = np.array([1.0, -2.0]) + np.concatenate([np.zeros((1, 2)), np.cumsum(step, 0)])
+    pos = np.concatenate([xy, np.full((t.size, 1), 0.3)], 1).astype(np.float32)
+    return pos, np.angle(np.exp(1j * heading)).astype(np.float32)
+
+
+def window_values(pos, yaw, t, i0, i1):
+    """(walking speed, net speed along yaw[0], turn rate) of records i0 .. i1, through jit."""
+    args = (jnp.asarray(t), t[i0], t[i1])
+    walk = jax.jit(M.walking_speed)(jnp.asarray(pos), jnp.asarray(yaw), *args)
+    net = jax.jit(M.forward_speed)(jnp.asarray(pos), yaw[0], *args)
+    turn = jax.jit(M.turn_rate)(jnp.asarray(yaw), *args)
+    return float(walk), float(net), float(turn)
+
+
+def test_walking_speed_and_turn_rate_on_a_circle():
+    # 0.2 m/s around a circle at 0.5 rad/s (radius 0.4 m), left and right: one full lap from
+    # record 27 on, the heading wrapping through +-pi on the way
+    t = times(20.0)
+    v, w = 0.2, 0.5
+    i0 = 27
+    i1 = i0 + round(2 * PI / w / DT)  # one lap, to the nearest record
+    for sign in (1, -1):
+        pos, yaw = track(t, 2.0 + sign * w * t, v)
+        walk, net, turn = window_values(pos, yaw, t, i0, i1)
+        np.testing.assert_allclose(walk, v, rtol=1e-3)  # walking at its speed all along
+        np.testing.assert_allclose(walk, walking_speed_reference(pos, yaw, t, i0, i1), rtol=1e-4)
+        assert abs(net) < 2e-3  # back where it started: no net displacement
+        np.testing.assert_allclose(turn, sign * np.degrees(w), rtol=1e-4)  # > 0: to the left
+        np.testing.assert_allclose(turn, turn_rate_reference(yaw, t, i0, i1), rtol=1e-4)
+
+
+def test_walking_speed_along_a_rotated_heading_ignores_sideways_drift():
+    # straight along psi with a sideways drift; psi = pi puts the heading on the wrap, where
+    # a small sway makes the recorded yaw jump between +pi and -pi every few records
+    t = times(6.0)
+    v, lateral = 0.25, 0.1
+    i0, i1 = 27, 4 * 27
+    for psi in (0.7, PI):
+        sway = 0.02 * np.sin(2 * PI * 1.4 * t)
+        pos, yaw = track(t, psi + sway, v, lateral)
+        walk, net, turn = window_values(pos, yaw, t, i0, i1)
+        np.testing.assert_allclose(walk, v, rtol=1e-3)
+        np.testing.assert_allclose(walk, walking_speed_reference(pos, yaw, t, i0, i1), rtol=1e-4)
+        np.testing.assert_allclose(turn, turn_rate_reference(yaw, t, i0, i1), atol=1e-3)
+        assert abs(turn) < 0.5  # sways, does not turn [deg/s]
+        np.testing.assert_allclose(net, v, rtol=2e-2)  # straight: the net speed agrees
+
+
+def test_walking_backward_is_negative():
+    t = times(6.0)
+    i0, i1 = 27, 4 * 27
+    for w in (0.0, 0.5):  # straight, and backing up while turning left
+        pos, yaw = track(t, -1.2 + w * t, -0.15)
+        walk, _, turn = window_values(pos, yaw, t, i0, i1)
+        np.testing.assert_allclose(walk, -0.15, rtol=1e-3)
+        np.testing.assert_allclose(walk, walking_speed_reference(pos, yaw, t, i0, i1), rtol=1e-4)
+        np.testing.assert_allclose(turn, np.degrees(w), rtol=1e-4, atol=1e-4)
+
+
+def test_window_of_one_record_is_nan():
+    t = times(6.0)
+    pos, yaw = track(t, 0.3 + 0.5 * t, 0.2)
+    walk, net, turn = window_values(pos, yaw, t, 54, 54)
+    assert np.isnan(walk) and np.isnan(net) and np.isnan(turn)
+    # times within half a record of one another map to the same record
+    args = (jnp.asarray(t), 2.0, 2.0 + 0.4 * DT)
+    assert np.isnan(float(M.walking_speed(jnp.asarray(pos), jnp.asarray(yaw), *args)))
+    assert np.isnan(float(M.turn_rate(jnp.asarray(yaw), *args)))
+
+
 def test_duty_factor_known_pattern():
     t = times(8.0)
     stance = np.array([9, 18, 27, 0, 13, 5])  # records of stance per 27-record cycle
@@ -209,9 +305,11 @@ N6 = 6
 DURATION = 20.0
 
 
-def synthetic_trial(kind: str, t_amp: float, yaw: float = 0.0):
+def synthetic_trial(kind: str, t_amp: float, yaw: float = 0.0, turn: float = 0.0):
     """6-legged record: tripod (or in phase), optional amputation of R2 at t_amp, after which the
-    remaining legs are in phase for 2 s and then form a forward wave."""
+    remaining legs are in phase for 2 s and then form a forward wave. The body walks along its
+    heading (yaw [rad] at the start, turning ``turn`` [rad/s] to the left) at 0.3 m/s, 0.1 m/s
+    after the amputation."""
     t = times(DURATION)
     after = t >= t_amp - DT / 2
     theta = locked(t, TRIPOD if kind == "tripod" else np.zeros(N6))
@@ -223,8 +321,8 @@ def synthetic_trial(kind: str, t_amp: float, yaw: float = 0.0):
         theta[after, 4] = rng.uniform(0, 2 * PI, after.sum())  # R2 disabled
     amp = np.minimum(1.0, 0.02 + t / 1.0)[:, None]  # grows from ~0 over the first second
     v = np.where(after, 0.1, 0.3)  # slower after the amputation
-    dist = np.concatenate([[0.0], np.cumsum(v[:-1] * DT)])
-    pos = np.stack([dist * np.cos(yaw), dist * np.sin(yaw), np.full_like(dist, 0.3)], 1)
+    heading = yaw + turn * t
+    pos, _ = track(t, heading, v[:-1])
     alpha_pre = 0.1 + 0.01 * np.arange(N6)
     alpha = np.where(after[:, None], 2 * alpha_pre[None], alpha_pre[None])
     stance = np.array([12, 14, 16, 18, 20, 22])
@@ -233,8 +331,8 @@ def synthetic_trial(kind: str, t_amp: float, yaw: float = 0.0):
         "t": t,
         "o": outputs(theta, amp),
         "contact": contact,
-        "pos": pos.astype(np.float32),
-        "yaw": np.full(t.size, yaw, np.float32),
+        "pos": pos,
+        "yaw": np.angle(np.exp(1j * heading)).astype(np.float32),
         "up_z": np.ones(t.size, np.float32),
         "alpha": alpha.astype(np.float32),
     }
@@ -251,8 +349,9 @@ def metrics6(record, amputation_time, active_after):
 def test_trial_metrics_values():
     fn = jax.jit(metrics6)
     intact = fn(synthetic_trial("tripod", np.inf), jnp.inf, jnp.ones(N6, bool))
-    np.testing.assert_allclose(float(intact["speed_pre"]), 0.3, rtol=1e-3)
-    np.testing.assert_allclose(float(intact["speed_end"]), 0.3, rtol=1e-3)
+    for key in ("walk_speed_pre", "walk_speed_end", "speed_pre", "speed_end"):
+        np.testing.assert_allclose(float(intact[key]), 0.3, rtol=1e-3, err_msg=key)
+    assert float(intact["turn_rate_pre"]) == float(intact["turn_rate_end"]) == 0.0
     # amplitude reaches MIN_AMP at 0.08 s (record 3): first window starts at record 0
     assert float(intact["gait_time"]) == 0.0
     assert np.isnan(float(intact["readapt_time"]))
@@ -270,8 +369,9 @@ def test_trial_metrics_values():
             np.testing.assert_array_equal(np.asarray(same[key]), np.asarray(val), err_msg=key)
 
     amp = fn(synthetic_trial("tripod", 10.0, yaw=1.0), 10.0, jnp.asarray(ACTIVE_AFTER))
-    np.testing.assert_allclose(float(amp["speed_pre"]), 0.3, rtol=1e-3)
-    np.testing.assert_allclose(float(amp["speed_end"]), 0.1, rtol=1e-3)
+    for window, v in (("pre", 0.3), ("end", 0.1)):  # along the heading yaw = 1
+        for key in (f"walk_speed_{window}", f"speed_{window}"):
+            np.testing.assert_allclose(float(amp[key]), v, rtol=1e-3, err_msg=key)
     assert float(amp["gait_time"]) == 0.0
     # in phase (not a gait) for 2 s after the amputation, then a wave: re-adapted at 2 s, up to
     # ceil(0.05 W) records early (pairs switching by pi, see test_in_phase_then_trot...)
@@ -284,6 +384,24 @@ def test_trial_metrics_values():
     flat = fn(synthetic_trial("in_phase", np.inf), jnp.inf, jnp.ones(N6, bool))
     assert float(flat["gait_time"]) == np.inf
     assert G.GAIT_CLASSES[int(flat["gait_class_end"])] == "in_phase"
+
+
+def test_trial_metrics_of_a_turning_robot():
+    # circling left at 0.4 rad/s: walking at 0.3 m/s (0.1 after the amputation) along its
+    # heading, while the net speed along the initial heading is what the circle leaves of it
+    turn = 0.4
+    fn = jax.jit(metrics6)
+    m = fn(synthetic_trial("tripod", 10.0, yaw=-2.0, turn=turn), 10.0, jnp.asarray(ACTIVE_AFTER))
+    t = times(DURATION)
+    for window, v in (("pre", 0.3), ("end", 0.1)):
+        np.testing.assert_allclose(float(m[f"walk_speed_{window}"]), v, rtol=1e-3)
+        np.testing.assert_allclose(float(m[f"turn_rate_{window}"]), np.degrees(turn), rtol=1e-3)
+        # net speed of a 3 s arc [t0, t1] of the circle, along the initial heading -2.0
+        t1 = t[t < 10.0 - DT / 2][-1] if window == "pre" else t[-1]
+        t0 = t1 - (round(M.STEADY_S / DT) - 1) * DT
+        net = v * (np.sin(turn * t1) - np.sin(turn * t0)) / turn / (t1 - t0)
+        np.testing.assert_allclose(float(m[f"speed_{window}"]), net, rtol=1e-2, atol=1e-3)
+        assert abs(float(m[f"speed_{window}"]) - v) > 0.2 * v  # not the walking speed
 
 
 def test_trial_metrics_vmap_equals_single_calls():

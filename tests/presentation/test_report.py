@@ -4,13 +4,17 @@ results (figures, claims, index, run table)."""
 import dataclasses
 import json
 
+import pytest
+
 from mjx_legs.presentation import figures, report
 from mjx_legs.study import spec as st
 from mjx_legs.study import store
 from tests.helpers import (
+    amputation_study,
     baselines_study,
     fake_dataset,
     intact_study,
+    older_file,
     small_sensitivity_study,
     write_results,
 )
@@ -111,3 +115,26 @@ def test_a_recorded_kind_comes_before_the_name_and_the_groups():
     for kind in presets.KINDS:
         assert presets.preset("quick", kind).kind == kind
     assert {s.kind for s in fidelity.studies("quick")} == {"fidelity"}
+
+
+def test_report_of_older_files_reads_the_net_speed_and_says_so(tmp_path):
+    """Files written before the walking speed was stored: the report is built with the net
+    speed in its place, and the file notes, the summary, the claims and the explanations say
+    so."""
+    res = tmp_path / "res"
+    res.mkdir()
+    store.write_dataset(older_file(fake_dataset(intact_study())), res / "intact-legs4.nc")
+    store.write_dataset(older_file(fake_dataset(amputation_study())), res / "amputation-legs4.nc")
+    with pytest.warns(store.OlderFileWarning, match="older version"):
+        report.build(res, tmp_path / "out")
+    index = (tmp_path / "out" / "report.md").read_text()
+    assert "- intact-legs4.nc: intact: a results file of an older version" in index
+    assert "* amputation: a results file of an older version" in index  # under the summary
+    assert (
+        "Results files of an older version, without the walking speed: amputation (4 legs) and "
+        "intact (4 legs); their net speed" in index
+    )
+    claims_md = (tmp_path / "out" / "claims.md").read_text()
+    (row_4d,) = [line for line in claims_md.splitlines() if line.startswith("| 4d | 4 |")]
+    assert "older version" in row_4d and "reads speed_*" in row_4d
+    assert (tmp_path / "out" / "speed.png").stat().st_size > 1000

@@ -60,10 +60,16 @@ def test_small_study_end_to_end(engine_reference):
     assert ds.group.values.tolist() == ["intact"] * 3 + ["amp"] * 2 + ["fixed"]
     assert ds.pattern.values[5] == "L1" and ds.disabled.values[5].tolist() == [1, 0, 0, 0]
     assert (ds.n_amputated.values[:3] == 0).all() and ds.amputation_time.values[3] == 0.5
-    for name in ("speed_pre", "speed_end", "gait_time", "readapt_time", "fell", "diverged"):
+    motion = ("walk_speed_pre", "walk_speed_end", "turn_rate_pre", "turn_rate_end")
+    motion += ("speed_pre", "speed_end")
+    for name in motion + ("gait_time", "readapt_time", "fell", "diverged"):
         assert ds[name].dims == ("trial",), name
+    for name in motion:
+        assert ds[name].attrs["units"] == store.METRIC_UNITS[name], name
+        assert np.isfinite(ds[name]).all(), name
+    assert ds.walk_speed_end.attrs["units"] == "m/s" and ds.turn_rate_end.attrs["units"] == "deg/s"
     assert ds.alpha_end.dims == ("trial", "leg") and ds.rel_phase_end.dims[-1] == "leg2"
-    assert not ds.diverged.any() and np.isfinite(ds.speed_end).all()
+    assert not ds.diverged.any() and not store.lacking(ds)
     assert np.isnan(ds.readapt_time.values[:3]).all()
     # the fixed-alpha trial keeps alpha = 0.05; disabled legs are inactive after 0.5 s
     np.testing.assert_allclose(ds.alpha.sel(series=5).values, 0.05, rtol=1e-6)
@@ -131,7 +137,8 @@ def test_deleted_chunk_is_recomputed_alone(engine_reference, tmp_path):
 def test_no_series_saved(engine_reference, tmp_path):
     ds = store.load(run(tmp_path, study=dataclasses.replace(STUDY, save_series=0)))
     assert ds.sizes["series"] == 0 and "alpha" not in ds
-    xr.testing.assert_identical(ds.speed_end, engine_reference.speed_end)
+    for name in ("walk_speed_end", "turn_rate_end", "speed_end"):
+        xr.testing.assert_identical(ds[name], engine_reference[name])
 
 
 def test_finished_file_is_reused_and_a_changed_spec_is_not(engine_reference, tmp_path, monkeypatch):
