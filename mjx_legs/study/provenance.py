@@ -31,7 +31,7 @@ import jax
 import numpy as np
 
 import mjx_legs
-from mjx_legs.core import gaits, robots
+from mjx_legs.core import cengine, gaits, robots
 from mjx_legs.study.spec import Study, to_json
 
 if TYPE_CHECKING:
@@ -53,6 +53,7 @@ RESULT_MODULES = (
     "core.gaits",
     "core.metrics",
     "core.trial",
+    "core.cengine",
     "study.schema",
     "study.spec",
     "study.patterns",
@@ -177,13 +178,19 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
         "study": to_json(study),
         "study_name": study.name,
         "study_kind": study.kind,
+        "engine": study.engine,
+        "servo_scheme": settings.servo_scheme,
+        "substeps": settings.substeps,
         "n_legs": robot.n_legs,
         "run_key": key,
         "git_commit": git_commit(),
         "model_hash": robot.model_hash,
         **versions(),
-        "platform": devices[0].platform,
-        "device_kind": devices[0].device_kind,
+        # The C engine runs on the host's CPU whatever devices JAX has.
+        "platform": "cpu" if study.engine == "c" else devices[0].platform,
+        "device_kind": (
+            f"{cengine.host_cores()} host cores" if study.engine == "c" else devices[0].device_kind
+        ),
         "n_devices": plan.n_devices * jax.process_count(),
         "n_processes": jax.process_count(),
         "chunk_size": plan.chunk_size,

@@ -203,6 +203,7 @@ def _check_together(studies: tuple[st.Study, ...]) -> None:
         for field, a, b in (
             ("robots", first.robots, s.robots),
             ("settings", first.settings(), s.settings()),
+            ("engine", first.engine, s.engine),
             ("series_every", first.series_every, s.series_every),
         ):
             if a != b:
@@ -283,6 +284,10 @@ class _Run:
     def settings(self) -> ro.Settings:
         return self.studies[0].settings()
 
+    @property
+    def engine(self) -> str:
+        return self.studies[0].engine
+
     def _state(self, job: _Job):
         """(robot, plan, run key, results paths, chunk dir, chunks this process must run)."""
         robot = robots.load_set(job.n_legs, job.table.bodies)
@@ -308,6 +313,8 @@ class _Run:
     def compile(self, job: _Job) -> list | None:
         """The executables of this robot's program, or None when no chunk is left to run."""
         robot, plan, _, _, _, todo = self._state(job)
+        if self.engine == "c":  # no compiled program: the C engine steps the physics
+            return None
         return self._executables(robot, plan, job) if todo else None
 
     def _executables(self, robot, plan, job: _Job) -> list:
@@ -341,14 +348,18 @@ class _Run:
             t0 = time.perf_counter()
             pending = self.pending.get(robot.n_legs)
             exe = pending.result() if pending is not None else None
-            exe = exe or self._executables(robot, plan, job)
+            if self.engine == "mjx":
+                exe = exe or self._executables(robot, plan, job)
             waited = time.perf_counter() - t0
             bar.set_postfix_str(f"compiled (waited {waited:.0f} s)")
             done, t0 = 0, time.perf_counter()
             for c in todo:
                 index = plan.chunk(c)
-                chunk = cp.run_trials(exe, job.table, index, plan, self.devices, self.placement,
-                                   series, every)  # fmt: skip
+                if self.engine == "c":
+                    chunk = cp.run_trials_c(robot, self.settings, job.table, index, series, every)
+                else:
+                    chunk = cp.run_trials(exe, job.table, index, plan, self.devices,
+                                          self.placement, series, every)  # fmt: skip
                 store.write_chunk(store.chunk_path(cdir, c, key), chunk, key)
                 done += len(index)
                 bar.update(1)
@@ -359,9 +370,9 @@ class _Run:
             compile_wait_s=waited,
             run_s=time.perf_counter() - t0,
             chunks_run=len(todo),
-            program=cp.program_source(
-                robot, self.settings, plan.tile, self.devices, self.placement
-            ),
+            program="c engine"
+            if self.engine == "c"
+            else cp.program_source(robot, self.settings, plan.tile, self.devices, self.placement),
         )
 
     def assemble(self, robot, job: _Job, plan, key, cdir, finals) -> None:

@@ -63,8 +63,8 @@ from mjx_legs.study.schema import Invalid, is_number, param
 # enough that every trial starts standing, large enough that the physics of trials differs
 # beyond the sensor noise (docs/model.md §5 "small randomization of initial pose").
 DEFAULT_JOINT_JITTER = 0.02
-# Std [rad] of the initial heading (about 3 degrees); speed is measured along the initial
-# heading, so this only varies the world-frame direction of travel.
+# Std [rad] of the initial heading (about 3 degrees): it only varies the world-frame direction
+# of travel (the walking speed is measured along the body's own heading).
 DEFAULT_YAW_JITTER = 0.05
 # Ground friction factor per trial, uniform in this range (+-10 % around the model's value).
 DEFAULT_FRICTION = (0.9, 1.1)
@@ -88,6 +88,8 @@ NAME_ALLOWED = "letters, digits, '_', '.', '-' (a file-name part)"
 AMPUTATION_ALLOWED = "none, random, all, or patterns 'L1,R3;L2' (a list in a study file)"
 _CP = ctl.ControllerParams  # the model's learner values (docs/model.md §1) are the defaults
 _SETTINGS = ro.Settings  # ... and the rollout's settings
+# The engines a study can run on (mjx_legs.study.compile runs both).
+ENGINES = ("mjx", "c")
 
 
 class StudyError(ValueError):
@@ -325,6 +327,16 @@ class Study:
     substeps: int = param(
         _SETTINGS.substeps, kind="static", unit="steps", type=int, lo=1,
         help="physics steps per controller tick of 1/27 s",
+    )  # fmt: skip
+    engine: str = param(
+        "mjx", kind="static", unit="-", choices=ENGINES,
+        help="the physics engine: mjx (MuJoCo MJX in the compiled program, CPU or GPU) or c "
+        "(MuJoCo's C engine on the host's cores, the controllers jitted on the host)",
+    )  # fmt: skip
+    servo_scheme: str = param(
+        _SETTINGS.servo_scheme, kind="static", unit="-", choices=ro.SERVO_SCHEMES,
+        help="how a velocity servo's gain is integrated (docs/model.md §4): implicit (as joint "
+        "damping) or explicit (in the torque; needs a small step)",
     )  # fmt: skip
     record_every: int = param(
         _SETTINGS.record_every, kind="static", unit="ticks", type=int, lo=1,

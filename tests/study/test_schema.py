@@ -47,6 +47,8 @@ SAMPLES = {
     "Study.seed": ("3", 3),
     "Study.seconds": ("5", 5.0),
     "Study.substeps": ("4", 4),
+    "Study.engine": ("c", "c"),
+    "Study.servo_scheme": ("implicit", "implicit"),
     "Study.record_every": ("2", 2),
     "Study.solver_iterations": ("2", 2),
     "Study.ls_iterations": ("3", 3),
@@ -141,7 +143,8 @@ def test_every_parameter_reaches_its_columns_and_the_program(cls, name, m):
         leaves = zip(_leaves(a), _leaves(b), strict=True)
         assert any(not np.array_equal(x, y) for x, y in leaves), f"{name} is not traced"
     if m.kind == "static":
-        assert (study.settings(), study.robots) != (BASE.settings(), BASE.robots)
+        static = lambda s: (s.settings(), s.robots, s.engine)  # noqa: E731  what compiles or runs
+        assert static(study) != static(BASE)
 
 
 def test_program_inputs_come_from_columns():

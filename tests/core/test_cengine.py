@@ -1,0 +1,95 @@
+"""mjx_legs.core.cengine: the closed loop on MuJoCo's C engine, against the MJX rollout.
+
+The C engine steps float64 physics and runs the MJX rollout's own sensing and control
+(``rollout.make_loop``), so with the same trial parameters and keys the two engines compute the
+same trial up to round-off, until contact chaos amplifies it. The MJX side is the session's
+engine program (tests/programs.py: ENGINE_STUDY on 4 legs), run here on the C engine through
+the study runner (``engine = "c"``): same table in, same store out.
+"""
+
+import dataclasses
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_legs.core import cengine, robots
+from mjx_legs.core import rollout as ro
+from mjx_legs.core import servo as sv
+from mjx_legs.study import spec as st
+from mjx_legs.study import store
+from tests.programs import ENGINE_STUDY, run_engine
+
+# Ticks over which the engines agree within the tolerances below, with noise (the same draws)
+# and the study's randomization: float32 MJX against float64 C physics, 4 legs.
+AGREE_TICKS = 10
+POS_TOL = 1e-3  # [m] root position
+O_TOL = 1e-3  # CPG outputs
+
+
+@pytest.fixture(scope="module")
+def c_results(tmp_path_factory):
+    """ENGINE_STUDY on the C engine, loaded."""
+    study = dataclasses.replace(ENGINE_STUDY, engine="c")
+    return store.load(run_engine(tmp_path_factory.mktemp("c-engine"), study), lazy=False)
+
+
+def test_same_table_in_same_store_out(engine_reference, c_results):
+    mjx, c = engine_reference, c_results
+    assert c.attrs["engine"] == "c" and mjx.attrs["engine"] == "mjx"
+    assert c.attrs["platform"] == "cpu"
+    assert set(c.data_vars) == set(mjx.data_vars)
+    assert dict(c.sizes) == dict(mjx.sizes)
+    for name, coord in mjx.coords.items():  # every per-trial parameter, leg names, times
+        np.testing.assert_array_equal(c[name].values, coord.values, err_msg=name)
+    assert c.attrs["run_key"] != mjx.attrs["run_key"], "the engine is part of the run key"
+
+
+def test_engines_agree_on_the_first_ticks(engine_reference, c_results):
+    for k in range(engine_reference.sizes["series"]):
+        a, b = engine_reference.isel(series=k), c_results.isel(series=k)
+        first = slice(0, AGREE_TICKS)
+        np.testing.assert_allclose(b.pos.values[first], a.pos.values[first], atol=POS_TOL)
+        np.testing.assert_allclose(b.o.values[first], a.o.values[first], atol=O_TOL)
+        np.testing.assert_array_equal(b.active.values, a.active.values)
+        # The same noise draws: the load signals agree as closely as the forces do.
+        np.testing.assert_allclose(b["load"].values[first], a["load"].values[first], atol=0.05)
+
+
+def test_results_do_not_depend_on_the_chunking():
+    robot = robots.load_set(4, ("as_written", ro.DEFAULT_MODEL))  # a position and a velocity servo
+    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
+    p = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
+    params = jax.tree.map(lambda x: np.stack([x] * 3), p)
+    params = dataclasses.replace(
+        params, body=np.array([0, 1, 1], np.float32), friction=np.array([0.9, 1.0, 1.1])
+    )
+    keys = jax.vmap(jax.random.key)(np.arange(3))
+    together = cengine.run_trials(robot, settings, params, keys, workers=1)
+    for i in range(3):
+        one = jax.tree.map(lambda x, i=i: x[i : i + 1], params)
+        alone = cengine.run_trials(robot, settings, one, keys[i : i + 1], workers=1)
+        for f in dataclasses.fields(alone):
+            np.testing.assert_array_equal(
+                getattr(alone, f.name)[0], getattr(together, f.name)[i], err_msg=f.name
+            )
+
+
+def test_numpy_servo_matches_the_rollout_servo():
+    body = robots.load_robot(4).spec
+    servo = ro.ServoParams.of(body)
+    rng = np.random.default_rng(0)
+    target, q = rng.uniform(-1, 1, (2, 4, 3))
+    qd = rng.uniform(-5, 5, (4, 3))
+    span = np.array([2.4, 2.6, 1.9])
+    for implicit in (True, False):
+        law = functools.partial(ro.servo_torque, implicit=implicit)
+        want = jax.vmap(law, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
+        got = sv.np_servo_torque(target, q, qd, span, jax.tree.map(np.asarray, servo), implicit)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
+
+
+def test_unknown_engine_is_refused_before_anything_runs():
+    with pytest.raises(st.StudyError, match="engine.*gpu.*mjx, c"):
+        st.validate(dataclasses.replace(ENGINE_STUDY, engine="gpu"))
