@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up mjx_legs in ./.venv (Python 3.12) if needed, then run one of:
 #   bash run.sh            the quick study on CPU (intact, amputation, baselines on the 6-legged
-#                          robot, 30 s trials): results, figures and claims under results/quick
+#                          robot, 30 s trials, MuJoCo's C engine): results, figures and claims
+#                          under results/quick
 #   bash run.sh test       the test suite
 #   bash run.sh -- CMD...  any command inside the environment (e.g. bash run.sh -- mjx-legs walk --robots 6)
 set -euo pipefail
@@ -41,7 +42,8 @@ case "${1:-study}" in
     shift || true
     out=results/quick
     for kind in intact amputation baselines; do
-      python -m mjx_legs.cli study --kind "$kind" --preset quick --out "$out" --intact "$out" "$@"
+      python -m mjx_legs.cli study --kind "$kind" --preset quick --engine c --out "$out" \
+        --intact "$out" "$@"
     done
     exec python -m mjx_legs.cli report "$out" ;;
   test) shift; exec python -m pytest "$@" ;;

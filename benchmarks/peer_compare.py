@@ -35,7 +35,8 @@ PEER_MAX_REPS = 100
 PEER_PROCESS_REPS = 5
 PEER_WORKERS = ("threads", "processes")
 # Agreement check: compare MJX and the peer over the first CHECK_TICKS controller ticks
-# (10 ticks = 0.37 s = 80 physics steps). Later, float32 round-off (MJX) against float64 (C)
+# (10 ticks = 0.37 s = 640 physics steps at the default 64 substeps). Later, float32 round-off
+# (MJX) against float64 (C)
 # is amplified at contact events and the trajectories part, as any two chaotic runs would.
 CHECK_TICKS = 10
 # Feedback strength of the second agreement run (fixed alpha): adaptive alpha is ~1e-2 during
@@ -47,7 +48,9 @@ CHECK_ALPHA = 1.0
 # gives: an off-by-one tick or a wrong sign moves the CPG output, the root and alpha by much
 # more than the bound within one tick (the measured deviations and per-tick motions:
 # BENCHMARKS.md, "Agreement of MJX and the C-engine peer").
-AGREEMENT_ATOL = {"pos": 1e-5, "o": 1e-4, "load": 1e-3, "alpha": 1e-5}
+# The root position's bound is 1e-4 m since the default step became 8 times shorter: over 640
+# steps its round-off reached 1.5e-5 m (adaptive run, 4 legs), against 4e-8 over 80 (BENCHMARKS.md).
+AGREEMENT_ATOL = {"pos": 1e-4, "o": 1e-4, "load": 1e-3, "alpha": 1e-5}
 COMPARED = tuple(AGREEMENT_ATOL)
 
 

@@ -59,7 +59,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/convergence"))
     ap.add_argument("--table", type=pathlib.Path, default=None, help="write the table here")
     ap.add_argument("--table-only", action="store_true", help="run nothing: tabulate --out")
+    ap.add_argument(
+        "--table-sets", nargs="+", default=None, metavar="MODEL:TRIALS",
+        help="tabulate these models and trial counts (default: --model at --trials)",
+    )  # fmt: skip
     a = ap.parse_args(argv)
+    a.table_sets_arg = a.table_sets
     a.robots = [int(x) for x in str(a.robots).split(",") if x.strip()]
     a.cells = []
     from mjx_legs.core import robots as rb
@@ -158,6 +163,7 @@ def quantities(m: dict, seconds: float) -> dict[str, np.ndarray | float]:
         "walk_speed": m["walk_speed_end"],
         "forward": (m["walk_speed_end"] > 0).astype(float),
         "turn_rate": m["turn_rate_end"],
+        "turn_abs": np.abs(m["turn_rate_end"]),
         "net_speed": m["speed_end"],
         "contra_abs": contra,
         "alpha": np.mean(m["alpha_end"], axis=1),
@@ -220,14 +226,20 @@ JUDGED = ("duty", "walk_speed", "forward", "gait_time", "contra_abs", "alpha")
 
 def tabulate(a) -> list[dict]:
     rows = []
+    for model, trials in a.table_sets:
+        rows += _tabulate(a, model, trials)
+    return rows
+
+
+def _tabulate(a, model: str, trials: int) -> list[dict]:
+    rows = []
     rng = np.random.default_rng(0)
-    model = a.model_name
     for n_legs in a.robots:
         for scheme in dict.fromkeys(s for s, _ in a.cells):
             steps = sorted(n for s, n in a.cells if s == scheme)
             data = {}
             for n in steps:
-                p = cell_path(a.out, n_legs, model, scheme, n, a.trials)
+                p = cell_path(a.out, n_legs, model, scheme, n, trials)
                 if p.exists():
                     data[n] = dict(np.load(p))
             for n in steps:
@@ -253,7 +265,7 @@ def tabulate(a) -> list[dict]:
                     row["compared_with"] = finer
                     verdicts = {}
                     for name in q:
-                        if name in ("turn_rate", "net_speed", "touchdowns"):
+                        if name in ("turn_rate", "turn_abs", "net_speed", "touchdowns"):
                             continue
                         d = statistic(name, q[name], a.seconds) - statistic(
                             name, qf[name], a.seconds
@@ -273,9 +285,9 @@ def markdown(rows: list[dict]) -> str:
     from mjx_legs.core import gaits
 
     head = (
-        "| robot | scheme | substeps | h [ms] | n | duty | walk speed m/s | forward | "
-        "formed (KM median) | classes | \\|contra\\| | alpha | touchdowns/cycle | turn °/s | "
-        "s/trial | vs h/2: failed (Δ) |\n|" + "---|" * 16 + "\n"
+        "| robot | model | scheme | substeps | h [ms] | n | duty | walk speed m/s | forward | "
+        "formed (KM median) | classes | \\|contra\\| | alpha | touchdowns/cycle | \\|turn\\| °/s | "
+        "s/trial | vs h/2: failed (Δ) |\n|" + "---|" * 17 + "\n"
     )
     out = head
     for r in rows:
@@ -292,11 +304,11 @@ def markdown(rows: list[dict]) -> str:
         else:
             verdict = "—"
         out += (
-            f"| {r['robot']} | {r['scheme']} | {r['substeps']} | {r['timestep_ms']:.3f} | "
-            f"{r['trials']} | {r['duty']:.3f} ± {r['duty_sd']:.3f} | "
+            f"| {r['robot']} | {r['model']} | {r['scheme']} | {r['substeps']} | "
+            f"{r['timestep_ms']:.3f} | {r['trials']} | {r['duty']:.3f} ± {r['duty_sd']:.3f} | "
             f"{r['walk_speed']:+.3f} ± {r['walk_speed_sd']:.3f} | {r['forward']:.0%} | "
             f"{r['gait_time']:.1f} s | {classes} | {r['contra_abs']:.0f}° | {r['alpha']:.4f} | "
-            f"{r['touchdowns']:.2f} | {r['turn_rate']:+.1f} | {r['wall_s_per_trial']:.2f} | "
+            f"{r['touchdowns']:.2f} | {r['turn_abs']:.1f} | {r['wall_s_per_trial']:.2f} | "
             f"{verdict} |\n"
         )
     return out
@@ -308,7 +320,13 @@ def diagrams(rows: list[dict], a, path: pathlib.Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cells = [r for r in rows]
+    # Before and after: the former default's physics and the converged one, first set only.
+    first = a.table_sets[0]
+    shown = {("implicit", 8), ("explicit", 64)}
+    cells = [
+        r for r in rows
+        if (r["model"], r["trials"]) == first and (r["scheme"], r["substeps"]) in shown
+    ]  # fmt: skip
     if not cells:
         return
     fig, axes = plt.subplots(len(cells), 1, figsize=(8, 0.9 + 0.55 * len(cells) * 1.6))
@@ -324,7 +342,8 @@ def diagrams(rows: list[dict], a, path: pathlib.Path) -> None:
         ax.imshow(c, aspect="auto", cmap="Greys", interpolation="nearest",
                   extent=(t[0], t[-1] + 1 / 27, c.shape[0] - 0.5, -0.5))  # fmt: skip
         ax.set_yticks(range(c.shape[0]), rb.leg_names(r["robot"]), fontsize=5)
-        ax.set_title(f"{r['robot']} legs, {r['scheme']}, {r['substeps']} substeps", fontsize=7)
+        title = f"{r['robot']} legs, {r['model']}, {r['scheme']}, {r['substeps']} substeps"
+        ax.set_title(f"{title}: {r['touchdowns']:.2f} touchdowns per cycle (mean)", fontsize=7)
         ax.tick_params(labelsize=6)
     axes[-1].set_xlabel("time in the last 4 s of trial 0 [s] (black: foot on the ground)")
     fig.tight_layout()
@@ -338,6 +357,13 @@ def main(argv=None) -> int:
 
     a.model_name = a.model or rollout.DEFAULT_MODEL
     rollout.parse_model(a.model_name)  # a clear error before anything runs
+    a.table_sets = [(a.model_name, a.trials)]
+    if a.table_sets_arg:
+        a.table_sets = []
+        for item in a.table_sets_arg:
+            model, _, n = item.rpartition(":")
+            rollout.parse_model(model)
+            a.table_sets.append((model, int(n)))
     if not a.table_only:
         for n_legs in a.robots:
             for scheme, n in a.cells:

@@ -1,11 +1,12 @@
 """The fidelity ablation (mjx_legs.study.fidelity): as_written + one lab ingredient at a time, and
 lab - one ingredient at a time, and the default model, intact adaptive trials on every robot.
 
-    python sweeps/fidelity.py --preset quick --out results/fidelity      # CPU: 4 legs, minutes
+    python sweeps/fidelity.py --preset quick --out results/fidelity      # smoke run, 4 legs
+    python sweeps/fidelity.py --preset cpu --out results/fidelity        # C engine: 4, 6 x 16
     python sweeps/fidelity.py --preset paper --out results/fidelity      # GPU: 4 robots x 64
 
-Runs two studies (one compiled program per robot each: the cells of the as-written timestep,
-then those of the lab's), resumable like every sweep, then writes ``<out>/fidelity.md`` (the
+Runs one study (every cell at the default physics; on MJX one compiled program per robot),
+resumable like every sweep, then writes ``<out>/fidelity.md`` (the
 table), ``fidelity.json`` (its rows), ``fidelity.png`` (cells x robots: fraction in the
 expected gait, and speed), ``fidelity-diagrams.png`` (stance/swing of a few trials) and
 ``fidelity-trials-legs<N>.csv`` (per-trial scalar metrics).
@@ -48,7 +49,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 # The study parameters this sweep sets in every cell (options generated from the schema).
-PARAMETERS = ("robots", "trials", "seconds", "seed")
+PARAMETERS = ("robots", "trials", "seconds", "seed", "engine")
 
 
 def build(args: argparse.Namespace) -> list[st.Study]:

@@ -9,7 +9,7 @@ that tests of several modules check.
   run studies with this robot, horizon and tile, so they all reuse it.
 - ``closed_loop``: one batch of 30 s trials of the 6-legged robot (the default body and the
   as-written one, as variants of one program), named rows: intact, no feedback, lifted and fixed
-  amputations, the as-written model, and the timestep study's intact trials.
+  amputations, the as-written model.
 - ``bench_smoke``: benchmarks/bench.py run CI-sized; its programs stay compiled in
   ``benchmarks.harness`` for the peer and unroll checks.
 """
@@ -89,7 +89,6 @@ LOOP_LEGS = 6
 LOOP_SETTINGS = ro.Settings(seconds=30.0, record_qpos=True)
 LOOP_BODIES = (bodies.DEFAULT_BODY, "as_written")
 T_AMP = 15.0  # [s] amputation time of the "lift" and "fix" rows
-TIMESTEP_TRIALS = 4  # intact trials of the timestep comparison, rows "timestep-0" ...
 
 
 def loop_robot() -> robots.RobotSet:
@@ -112,12 +111,7 @@ def loop_rows(robot) -> dict[str, tuple[ro.TrialParams, jax.Array]]:
         "as_written": ro.default_params(robot, body=1.0, sensing=sn.AS_WRITTEN),
     }
     keys = list(jax.random.split(jax.random.key(0), len(named)))
-    rows = {name: (p, k) for (name, p), k in zip(named.items(), keys, strict=True)}
-    # The timestep study's trials: the study's pose randomization, keys 0..TIMESTEP_TRIALS-1.
-    jitter = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
-    for i, k in enumerate(jax.random.split(jax.random.key(0), TIMESTEP_TRIALS)):
-        rows[f"timestep-{i}"] = (jitter, k)
-    return rows
+    return {name: (p, k) for (name, p), k in zip(named.items(), keys, strict=True)}
 
 
 def run_rows(robot, settings, rows) -> dict[str, tuple[ro.Record, dict[str, np.ndarray]]]:

@@ -123,10 +123,10 @@ def body_of(ingredients: frozenset[str] | set[str]) -> Body:
 # "as_written" or "lab", optionally followed by "+ingredient" (take the lab's value) or
 # "-ingredient" (keep the as-written value) terms, e.g. "as_written+servo", "lab-contact".
 BODY_BASES = ("as_written", "lab")
-# The default body, chosen by the rule in docs/model.md (the study's text first, the lab's
-# code second): the lab's body, except the inter-segment joint, which the study describes
-# as passive with about +-0.3 rad of travel (the lab's code holds it nearly rigid).
-DEFAULT_BODY = "lab-body_joint"
+# The default body, chosen by the rule in docs/model.md §8 (the study's text first, the lab's
+# code second): the study gives no numbers for the body, so every number is the lab's,
+# the inter-segment joint's stops at about +-0.03 rad included.
+DEFAULT_BODY = "lab"
 
 
 def parse_ingredients(name: str, allowed: tuple[str, ...], kind: str) -> frozenset[str]:

@@ -139,7 +139,10 @@ def _run_chunk(
     pos_idx = np.flatnonzero(~velocity)
     # (Nv, 1, 1) scalars and (Nv, 1, 3) damp: broadcast over (Nv, L, 3) joints
     vservo = jax.tree.map(
-        lambda x: np.asarray(x, np.float64)[vel_idx].reshape(len(vel_idx), 1, -1), servo
+        lambda x: np.asarray(x, np.float64)[vel_idx].reshape(
+            len(vel_idx), 1, x.shape[1] if x.ndim > 1 else 1
+        ),
+        servo,
     )
     implicit = settings.servo_scheme == "implicit"
     ranges = loop.ranges

@@ -60,7 +60,9 @@ NEUTRAL_CTR = math.radians(-30.0)
 NEUTRAL_FTI = math.radians(64.0)
 
 FLOOR_FRICTION = 1.0
-TIMESTEP = 1.0 / 216.0  # [s] written into the MJCF; rollout.Settings sets the one used
+# [s] written into the MJCF: the default physics step (27 Hz ticks of 64 substeps, the
+# converged setting of docs/model.md §4); rollout.Settings sets the one a rollout uses.
+TIMESTEP = 1.0 / (27 * 64)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,8 +192,8 @@ def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int, body: Bo
 # Every servo is a MuJoCo "general" actuator with fixed gain and affine bias, so position and
 # velocity servos share one model structure. Position: ctrl = target angle, force = kp (ctrl -
 # angle). Velocity: ctrl = a torque the rollout computes every physics step (servo_torque),
-# and the servo's velocity gain is joint damping, which MuJoCo's Euler integrator treats
-# implicitly: a gain stiff enough to mimic the lab's velocity motor stays stable.
+# its velocity gain included (the explicit scheme, docs/model.md §4; under the implicit one
+# rollout.physics_model moves the gain into the joints' damping).
 VELOCITY_FORCE_RANGE = 1e4  # [N m] no clamp by MuJoCo: servo_torque applies the limit
 
 
@@ -207,8 +209,9 @@ def _actuator_defaults(body: Body) -> str:
 
 
 def leg_joint_damping(body: Body) -> float:
-    """[N m s/rad] damping of each leg joint: friction-like damping plus a velocity servo's gain."""
-    return body.leg_damping + (body.vel_gain if body.servo == "velocity" else 0.0)
+    """[N m s/rad] damping of each leg joint: its own, friction-like damping (the velocity
+    servo's gain is in the servo's torque)."""
+    return body.leg_damping
 
 
 def _xml(lay: Layout, key_qpos: np.ndarray | None, body: Body, variant: str) -> str:

@@ -26,7 +26,7 @@ MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
 JOINTS = ("TC", "CTr", "FTi")
 STUDY_ROBOTS = (4, 6, 8, 20)
 # Written to models/ (a test checks they match): the default there, the others below it.
-COMMITTED_BODIES = (DEFAULT_BODY, "as_written", "lab")
+COMMITTED_BODIES = (DEFAULT_BODY, "as_written", "lab-body_joint")
 
 
 # --- Legs -------------------------------------------------------------------------------------

@@ -74,9 +74,10 @@ class Settings:
     """Static settings: changing one compiles a new program.
 
     seconds: simulated time per trial [s]; the controller runs round(seconds * 27) ticks.
-    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s). 8 (4.63
-      ms); 4 (9.26 ms) is the nearest to the lab's 0.01 s, but the soft-contact body is not
-      converged there (tests/core/test_rollout.py, docs/model.md).
+    substeps: physics steps per controller tick (timestep = 1 / (27 * substeps) s). 64
+      (0.579 ms): with the explicit servo scheme the coarsest step whose results meet the
+      convergence criterion of docs/model.md §4 (tests/core/test_rollout.py checks it against
+      128); 4 (9.26 ms) is the nearest to the lab's 0.01 s.
     record_every: controller ticks per recorded frame (1 records at 27 Hz).
     solver_iterations, ls_iterations: MJX Newton solver and line-search iterations.
     record_qpos: also record the full ``qpos`` (for rendering videos).
@@ -93,14 +94,14 @@ class Settings:
     """
 
     seconds: float = 30.0
-    substeps: int = 8
+    substeps: int = 64
     record_every: int = 1
     solver_iterations: int = 3
     ls_iterations: int = 6
     record_qpos: bool = False
     unroll: int = 1
     jacobian: str = "dense"
-    servo_scheme: str = "implicit"
+    servo_scheme: str = "explicit"
 
     def __post_init__(self):
         if self.servo_scheme not in SERVO_SCHEMES:
@@ -340,9 +341,9 @@ class Record:
 def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     """The robot's MjModel with the settings' timestep, solver iterations and servo scheme.
 
-    The committed models carry a velocity servo's gain in the leg joints' damping (the
-    "implicit" scheme); under the "explicit" scheme it is taken out again, since
-    :func:`servo_torque` then applies it.
+    Under the "implicit" scheme a velocity servo's gain becomes the leg joints' damping, which
+    MuJoCo integrates implicitly (the models themselves carry only the joints' own damping:
+    :func:`servo_torque` applies the gain under the "explicit" scheme).
     """
     m = mujoco.MjModel.from_xml_string(robot.xml)
     m.opt.timestep = settings.timestep
@@ -350,8 +351,8 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     m.opt.ls_iterations = settings.ls_iterations
     m.opt.jacobian = JACOBIANS[settings.jacobian]
     spec = robot.spec
-    if spec.servo == "velocity" and settings.servo_scheme == "explicit":
-        m.dof_damping[robot.leg_dof_adr.ravel()] -= spec.vel_gain
+    if spec.servo == "velocity" and settings.servo_scheme == "implicit":
+        m.dof_damping[robot.leg_dof_adr.ravel()] += spec.vel_gain
     # The stand keyframe differs between body variants (soft feet stand lower) and MJX keeps
     # keyframes as static fields; the rollout reads robot.stand_qpos instead.
     m.key_qpos[:] = 0.0

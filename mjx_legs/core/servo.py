@@ -40,8 +40,8 @@ def np_servo_torque(target, q, qd, span, s, implicit: bool = True) -> np.ndarray
 def servo_command(
     body: Body, ranges: np.ndarray, target: np.ndarray, q: np.ndarray, qd: np.ndarray
 ) -> np.ndarray:
-    """Host-side (numpy) actuator commands of one body's leg servos under the implicit scheme
-    (the committed models' damping), as used to settle and calibrate models.
+    """Host-side (numpy) actuator commands of one body's leg servos under the explicit scheme
+    (the models' own damping, the default step), as used to settle and calibrate models.
 
     target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; ranges: (3, 2) [rad].
     A position servo takes the target angle; the lab's velocity servo a torque
@@ -51,7 +51,7 @@ def servo_command(
     if body.servo == "position":
         return target.copy()
     s = _BodyServo(body.max_vel, body.power, body.vel_gain, np.asarray(body.damp))
-    return np_servo_torque(target, q, qd, ranges[:, 1] - ranges[:, 0], s)
+    return np_servo_torque(target, q, qd, ranges[:, 1] - ranges[:, 0], s, implicit=False)
 
 
 @dataclasses.dataclass(frozen=True)

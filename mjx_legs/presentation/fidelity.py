@@ -58,7 +58,7 @@ def figure(rows: list[dict], path: pathlib.Path) -> pathlib.Path:
 def diagram_figure(
     paths: list[pathlib.Path],
     path: pathlib.Path,
-    cells_shown=("as_written", "default", "lab"),
+    cells_shown=("as_written", "drop-body_joint", "lab"),
     window_s: float = 4.0,
 ) -> pathlib.Path:
     """Stance/swing diagrams of the first saved trial of some cells, one row per robot, over

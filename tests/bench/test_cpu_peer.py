@@ -25,7 +25,7 @@ cpu_only = pytest.mark.skipif(
 def test_peer_agrees_with_mjx(mode):
     """Noise off, same start: MJX (float32) and the C engine (float64) stay within tolerance.
 
-    10 ticks (80 physics steps): long enough that the fixed-alpha run feeds every foot load
+    10 ticks (640 physics steps): long enough that the fixed-alpha run feeds every foot load
     into the CPG and the body moves, short enough that float32 round-off has not yet been
     amplified by a contact event into a different trajectory. See peer_compare.AGREEMENT_ATOL for
     the measured deviations and why the bounds are what they are.

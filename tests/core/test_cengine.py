@@ -19,7 +19,7 @@ from mjx_legs.core import rollout as ro
 from mjx_legs.core import servo as sv
 from mjx_legs.study import spec as st
 from mjx_legs.study import store
-from tests.programs import ENGINE_STUDY, run_engine
+from tests.programs import ENGINE_STUDY, assert_same_results, run_engine
 
 # Ticks over which the engines agree within the tolerances below, with noise (the same draws)
 # and the study's randomization: float32 MJX against float64 C physics, 4 legs.
@@ -93,3 +93,25 @@ def test_numpy_servo_matches_the_rollout_servo():
 def test_unknown_engine_is_refused_before_anything_runs():
     with pytest.raises(st.StudyError, match="engine.*gpu.*mjx, c"):
         st.validate(dataclasses.replace(ENGINE_STUDY, engine="gpu"))
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_an_interrupted_c_engine_study_resumes_to_the_same_results(c_results, tmp_path):
+    """Finished chunks stay on disk; a rerun runs only the rest and gives the same bits."""
+    study = dataclasses.replace(ENGINE_STUDY, engine="c")
+    seen = []
+
+    def stop_after_first(n_legs, chunk):
+        seen.append(chunk)
+        raise _Stop
+
+    with pytest.raises(_Stop):
+        run_engine(tmp_path, study, on_chunk=stop_after_first)
+    assert seen == [0]
+    resumed = []
+    path = run_engine(tmp_path, study, on_chunk=lambda n, c: resumed.append(c))
+    assert 0 not in resumed and resumed, "the finished chunk is reused, the others run"
+    assert_same_results(store.load(path, lazy=False), c_results)

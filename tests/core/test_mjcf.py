@@ -33,10 +33,13 @@ def test_layouts_of_the_study(n, segments, pairs, nu):
     assert m.nu == nu == 3 * n
     assert r.n_segments == segments
     assert r.leg_names[0] == "L1" and r.leg_names[n // 2] == "R1"
-    # 2-DOF passive body joints, one per neighbouring pair of segments, all limited to 0.3 rad.
+    # 2-DOF passive body joints, one per neighbouring pair of segments, all limited to the
+    # default body's range (the lab's stops at 0.03 rad).
     body_joints = [j for j in range(m.njnt) if m.joint(j).name.startswith("seg")]
     assert len(body_joints) == 2 * (segments - 1)
-    np.testing.assert_allclose(m.jnt_range[body_joints], [[-0.3, 0.3]] * len(body_joints))
+    lim = bodies.parse_body(robots.DEFAULT_BODY).body_range
+    assert lim == 0.03
+    np.testing.assert_allclose(m.jnt_range[body_joints], [[-lim, lim]] * len(body_joints))
     assert m.nsensor == n  # one touch sensor per foot
 
 

@@ -7,6 +7,7 @@ compiled here are the single-trial ones the comparisons need.
 """
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +17,7 @@ import pytest
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import gaits, robots
 from mjx_legs.core import rollout as ro
-from tests.programs import LOOP_LEGS, LOOP_SETTINGS, T_AMP, TIMESTEP_TRIALS, run_rows
+from tests.programs import LOOP_LEGS, LOOP_SETTINGS, T_AMP
 
 N_LEGS = LOOP_LEGS
 SETTINGS = LOOP_SETTINGS
@@ -67,9 +68,10 @@ def test_vmap_equals_loop_of_single_trials(closed_loop, single):
     for name in ("adaptive", "as_written"):
         rec, ref = single[name], _frames(closed_loop[name][0], name)
         per_s = rec.pos.shape[0] // 30  # records per second
-        # Over the first 2 s (54 ticks) trajectories agree to float32 round-off; chaotic contact
-        # dynamics may amplify last-bit differences later, so the check stops there.
-        k = 2 * per_s
+        # Over the first second (27 ticks, 1728 physics steps) trajectories agree to float32
+        # round-off; chaotic contact dynamics amplify last-bit differences later (by 2 s the
+        # root of the rigid-bodied default drifts by a few 1e-4 m), so the check stops there.
+        k = per_s
         np.testing.assert_allclose(rec.pos[:k], ref.pos[:k], atol=1e-4, err_msg=f"{name} pos")
         np.testing.assert_allclose(rec.o[:k], ref.o[:k], atol=1e-4, err_msg=f"{name} o")
         np.testing.assert_allclose(rec.alpha[:k], ref.alpha[:k], atol=1e-6, err_msg=name)
@@ -137,8 +139,11 @@ def test_adaptive_legs_leave_phase_and_lock(closed_loop):
 
 
 def _walks_forward(rec, met):
-    assert met["speed_end"] > 0.05, "forward speed over the last 3 s [m/s]"
-    assert rec.pos[-1, 0] - rec.pos[0, 0] > 1.0, "net forward displacement over 30 s [m]"
+    """Walking forward: along the body's own heading (it may turn while it walks)."""
+    assert met["walk_speed_end"] > 0.05, "walking speed over the last 3 s [m/s]"
+    step = np.diff(rec.pos[:, :2], axis=0)
+    heading = np.stack([np.cos(rec.yaw[1:]), np.sin(rec.yaw[1:])], axis=-1)
+    assert np.sum(step * heading) > 1.0, "distance walked along the heading over 30 s [m]"
 
 
 def test_as_written_robot_walks_forward(closed_loop):
@@ -146,12 +151,9 @@ def test_as_written_robot_walks_forward(closed_loop):
     _walks_forward(*closed_loop["as_written"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the default model walks in either direction from trial to trial (REPORT.md: on 6 "
-    "legs 3 of 8 CPU trials walked forward); this trial does not",
-)
 def test_adaptive_robot_walks_forward(closed_loop):
+    """... and the default model (at the converged physics every one of 32 intact trials of
+    the convergence study walked forward, REPORT.md §4)."""
     _walks_forward(*closed_loop["adaptive"])
 
 
@@ -169,13 +171,16 @@ def test_forward_model_expects_contact_when_foot_is_down(closed_loop, name):
     rec, _ = closed_loop[name]
     late = slice(10 * TICKS_PER_S, None)
     g, c = rec.expected[late], rec.contact[late]
-    assert g[c].mean() > 0.7, "G is high while the foot is measured on the ground"
+    # More often 1 than 0 while the foot is down: the sign convention is right (the opposite
+    # one makes G = 1 while the command lifts the leg, i.e. mostly in the air). By the study's
+    # definition G is also 1 while a lifted leg is being lowered (the second half of swing),
+    # and the lab's velocity servos lag the command (time constant 2 / maxVel = 0.19 s), so a
+    # foot is still down when its lift command starts, where G = 0: with them G is 1 in about
+    # 0.7 of the stance records (REPORT.md), not in nearly all.
+    assert g[c].mean() > 0.6, "G is high while the foot is measured on the ground"
     if name == "as_written":
-        # By the study's definition G is also 1 while a lifted leg is being lowered (the second
-        # half of swing), so it is high most of the cycle: with the as-written position servos
-        # it is not *less* likely with contact. The lab's velocity servos lag the command (time
-        # constant 2 / maxVel = 0.19 s), so a foot is still down when its lift starts: there
-        # G is lower with contact than without.
+        # With the as-written position servos, which follow the command closely, G is not
+        # *less* likely with contact; with the lab's servos it is (the lag above).
         assert g[c].mean() >= g[~c].mean()
 
 
@@ -229,40 +234,55 @@ def test_disabled_legs_freeze(closed_loop, name, legs):
 
 
 # --- The physics timestep ---------------------------------------------------------------------
-# The default is 8 physics substeps per 1/27 s controller tick (dt = 4.63 ms). The default
-# model's soft foot contacts and velocity servos converge slowly in dt: gait formation and the
-# duty factor agree between 8 and 16 substeps within the tolerances below; the speed does not
-# (REPORT.md: not converged, an open numerical issue), so it is not asserted.
-FORMED_TOL_S = 1.5  # [s] median gait-formed time, 8 vs 16 substeps
-DUTY_TOL = 0.1  # mean duty factor, 8 vs 16 substeps
-
-
-@pytest.fixture(scope="module")
-def default_and_fine(closed_loop):
-    """Metrics of the timestep rows at the default substeps (the shared batch) and at twice."""
-    names = [f"timestep-{i}" for i in range(TIMESTEP_TRIALS)]
-    fine_settings = dataclasses.replace(SETTINGS, substeps=2 * SETTINGS.substeps)
-    fine = run_rows(closed_loop["_robot"], fine_settings,
-                    {n: closed_loop["_rows"][n] for n in names})  # fmt: skip
-    stack = lambda runs: {k: np.stack([runs[n][1][k] for n in names]) for k in runs[names[0]][1]}  # noqa: E731
-    return stack(closed_loop), stack(fine)
+# The default physics (explicit servo scheme, 64 substeps per 1/27 s tick: dt = 0.579 ms) meets
+# the convergence criterion of docs/model.md §4.1 (32 trials per robot, sweeps/convergence.py).
+# This check repeats it small: the same intact trials on the C engine at the default step and
+# at half of it, with tolerances wider than the criterion's for the smaller sample.
+CONVERGENCE_TRIALS = 12
+CONVERGENCE_SECONDS = 20.0
+DUTY_TOL = 0.03  # mean duty factor (criterion: 0.02 at 32 trials)
+SPEED_TOL = 0.08  # [m/s] mean walking speed (criterion: 0.05)
+FORMED_TOL_S = 1.5  # [s] median gait-formed time (criterion: 1.0)
 
 
 def test_default_timestep():
-    assert ro.Settings.substeps == 8
-    assert ro.Settings().timestep == pytest.approx(1 / 216)
+    assert ro.Settings.substeps == 64 and ro.Settings.servo_scheme == "explicit"
+    assert ro.Settings().timestep == pytest.approx(1 / (27 * 64))
+
+
+@pytest.fixture(scope="module")
+def default_and_fine():
+    """Metrics of CONVERGENCE_TRIALS intact trials (the study's randomization) of the default
+    6-legged robot on the C engine, at the default step and at half of it."""
+    from mjx_legs.core import cengine, metrics
+    from mjx_legs.study import presets, provenance
+    from mjx_legs.study import table as tb
+
+    study = presets.with_trials(presets.preset("paper", "intact", robots=(N_LEGS,)),
+                                CONVERGENCE_TRIALS)  # fmt: skip
+    rows = tb.expand(study, N_LEGS)
+    robot = robots.load_set(N_LEGS, rows.bodies)
+    params = jax.tree.map(np.asarray, rows.params())
+    keys = provenance.trial_keys(study.seed, rows.trial)
+    out = []
+    for substeps in (ro.Settings.substeps, 2 * ro.Settings.substeps):
+        settings = ro.Settings(seconds=CONVERGENCE_SECONDS, substeps=substeps)
+        rec = cengine.run_trials(robot, settings, params, keys)
+        law = functools.partial(metrics.rollout_metrics, times=settings.record_times())
+        met = jax.jit(jax.vmap(lambda r, d, t, law=law: law(r, disabled=d, amputation_time=t)))(
+            rec, params.disabled, params.amputation_time
+        )
+        out.append(jax.tree.map(np.asarray, met))
+    return out
 
 
 @pytest.mark.slow
-def test_gait_forms_at_the_same_time_with_half_the_timestep(default_and_fine):
+def test_the_default_physics_converges(default_and_fine):
     default, fine = default_and_fine
+    duty = default["duty_end"].mean() - fine["duty_end"].mean()
+    assert abs(duty) <= DUTY_TOL, (default["duty_end"].mean(1), fine["duty_end"].mean(1))
+    speed = default["walk_speed_end"].mean() - fine["walk_speed_end"].mean()
+    assert abs(speed) <= SPEED_TOL, (default["walk_speed_end"], fine["walk_speed_end"])
     assert np.isfinite(default["gait_time"]).all() and np.isfinite(fine["gait_time"]).all()
-    diff = abs(np.median(default["gait_time"]) - np.median(fine["gait_time"]))
-    assert diff <= FORMED_TOL_S, (default["gait_time"], fine["gait_time"])
-
-
-@pytest.mark.slow
-def test_duty_factor_is_the_same_with_half_the_timestep(default_and_fine):
-    default, fine = default_and_fine
-    diff = abs(default["duty_end"].mean() - fine["duty_end"].mean())
-    assert diff <= DUTY_TOL, (default["duty_end"].mean(1), fine["duty_end"].mean(1))
+    formed = np.median(default["gait_time"]) - np.median(fine["gait_time"])
+    assert abs(formed) <= FORMED_TOL_S, (default["gait_time"], fine["gait_time"])

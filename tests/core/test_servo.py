@@ -9,8 +9,9 @@ from mjx_legs.core.servo import servo_command
 
 
 def test_servo_command_matches_rollout_servo_torque():
-    """The host-side servo law (C engine) is the rollout's, and the velocity servo obeys the
-    lab's limits: commanded speed <= maxVel, torque <= power tanh(|e| + damp)."""
+    """The host-side servo law (settling models) is the rollout's explicit one, and the
+    velocity servo obeys the lab's limits: commanded speed <= maxVel, torque <= power
+    tanh(|e| + damp)."""
     from mjx_legs.core import rollout as ro
 
     body = bodies.LAB_BODY
@@ -21,10 +22,11 @@ def test_servo_command_matches_rollout_servo_torque():
     ref = servo_command(body, ranges, target, q, qd)
     servo = ro.ServoParams.of(body)
     span = jnp.asarray(ranges[:, 1] - ranges[:, 0], jnp.float32)
-    got = jax.vmap(ro.servo_torque, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
+    explicit = lambda *a: ro.servo_torque(*a, implicit=False)  # noqa: E731  the models' scheme
+    got = jax.vmap(explicit, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
     np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-4)
-    # net torque once the implicit damping takes vel_gain * qd back
-    net = ref - body.vel_gain * qd
+    # the torque obeys the lab's force limit
+    net = ref
     limit = body.power * np.tanh(
         np.abs(2 * (target - q) / (ranges[:, 1] - ranges[:, 0])) + body.damp
     )
@@ -32,6 +34,9 @@ def test_servo_command_matches_rollout_servo_torque():
     # small error, zero velocity: the servo asks for max_vel / 2 * error, within its limit
     small = servo_command(body, ranges, np.full(3, 0.01), np.zeros(3), np.zeros(3))
     np.testing.assert_allclose(small, body.vel_gain * 0.5 * body.max_vel * 0.01, rtol=1e-9)
+    # under the implicit scheme the command adds vel_gain * qd, which the damping takes back
+    implicit = jax.vmap(ro.servo_torque, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
+    np.testing.assert_allclose(implicit, ref + body.vel_gain * qd, rtol=1e-5, atol=1e-3)
     # a position servo takes the target angle
     aw = bodies.AS_WRITTEN_BODY
     np.testing.assert_array_equal(servo_command(aw, ranges, target, q, qd), target)

@@ -258,7 +258,9 @@ def test_spmd_placement_runs_and_agrees_to_rounding(engine_reference, tmp_path, 
     assert ds.attrs["placement"] == "spmd"
     for name, var in ds.data_vars.items():
         if var.dtype.kind == "f":
-            np.testing.assert_allclose(var, engine_reference[name], atol=1e-3, err_msg=name)
+            # 1e-3 in SI units: a turn rate in deg/s to 1e-3 rad/s
+            atol = np.degrees(1e-3) if var.attrs.get("units") == "deg/s" else 1e-3
+            np.testing.assert_allclose(var, engine_reference[name], atol=atol, err_msg=name)
         else:
             np.testing.assert_array_equal(var, engine_reference[name], err_msg=name)
 
