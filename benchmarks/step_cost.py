@@ -67,7 +67,8 @@ def _batch(robot, n: int):
 def time_c(robot, settings, trials: int, workers: int) -> dict:
     n = trials * workers
     params, keys = _batch(robot, n)
-    cengine.run_trials(robot, settings, *_batch(robot, workers), workers=workers)  # warm-up
+    # Warm-up with the timed batch: the controllers compile once per batch shape.
+    cengine.run_trials(robot, settings, params, keys, workers=workers)
     t0 = time.perf_counter()
     cengine.run_trials(robot, settings, params, keys, workers=workers)
     wall = time.perf_counter() - t0

@@ -27,6 +27,7 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import dataclasses
+import functools
 import multiprocessing
 import os
 
@@ -108,15 +109,23 @@ def _worker_xla_flags() -> str:
     return f"{os.environ.get('XLA_FLAGS', '')} {extra}".strip()
 
 
+@functools.cache
+def _controllers(rset: rb.RobotSet, settings: ro.Settings):
+    """(loop, init, control): the loop's functions jitted and vmapped over trials, kept for
+    later calls of this process (a new closure would compile again)."""
+    loop = ro.make_loop(rset, settings)
+    init = jax.jit(jax.vmap(loop.init))
+    control = jax.jit(jax.vmap(loop.control, in_axes=(0, 0, None, 0, 0)))
+    return loop, init, control
+
+
 def _run_chunk(
     rset: rb.RobotSet, settings: ro.Settings, params: ro.TrialParams, key_data: np.ndarray
 ) -> ro.Record:
     """The closed loop of one chunk of trials, in this process."""
     first = rset.members[0]
     n, n_legs = key_data.shape[0], first.n_legs
-    loop = ro.make_loop(rset, settings)
-    init = jax.jit(jax.vmap(loop.init))
-    control = jax.jit(jax.vmap(loop.control, in_axes=(0, 0, None, 0, 0)))
+    loop, init, control = _controllers(rset, settings)
     keys = jax.random.wrap_key_data(jnp.asarray(key_data))
     qpos0, state, noise_keys = init(params, keys)
     qpos0 = np.asarray(qpos0, np.float64)
