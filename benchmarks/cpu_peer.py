@@ -36,7 +36,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import multiprocessing
-import os
 import time
 from collections.abc import Callable
 
@@ -46,6 +45,7 @@ import numpy as np
 
 from mjx_legs.core import rollout as rl
 from mjx_legs.core import sensing as sn
+from mjx_legs.core.cengine import chunk_bounds
 from mjx_legs.core.robots import Robot
 from mjx_legs.core.robots import load_robot as _load_robot
 from tests.reference import (
@@ -79,14 +79,6 @@ def peer_params(robot, **overrides):
     return rl.default_params(robot, sensing=PEER_SENSING, **overrides)
 
 
-def host_cores() -> int:
-    """Cores this process may run on (the affinity mask, which may be less than os.cpu_count)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
 # ------------------------------------------------------------------------------------------
 # The closed loop on the C engine
 # ------------------------------------------------------------------------------------------
@@ -112,12 +104,6 @@ class PeerResult:
     def cores_used(self) -> float:
         """CPU s / wall s: about n_threads when the threads really ran in parallel."""
         return self.cpu_s / self.wall_s
-
-
-def _chunks(n: int, k: int) -> list[tuple[int, int]]:
-    """(lo, hi) of ``min(k, n)`` contiguous, near-equal chunks of ``range(n)``."""
-    bounds = np.linspace(0, n, min(k, n) + 1).round().astype(int)
-    return [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 def _scalar(x) -> float:
@@ -255,7 +241,7 @@ def run_peer(
                 rec["active"][sl, j] = active
                 rec["qpos"][sl, j] = qpos
 
-    chunks = _chunks(n, n_threads)
+    chunks = chunk_bounds(n, n_threads)
     states = [init(lo, hi) for lo, hi in chunks]
     if start is not None:
         start()
@@ -300,7 +286,7 @@ def run_peer_processes(
     """
     seeds = [int(s) for s in seeds]
     params = jax.tree.map(np.asarray, params)  # plain arrays: workers never touch a JAX device
-    chunks = [seeds[lo:hi] for lo, hi in _chunks(len(seeds), n_workers)]
+    chunks = [seeds[lo:hi] for lo, hi in chunk_bounds(len(seeds), n_workers)]
     ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
     with ctx.Manager() as manager:
         barrier = manager.Barrier(len(chunks))

@@ -102,7 +102,7 @@ def run_cell(a, n_legs: int, model: str, scheme: str, substeps: int) -> dict:
     """Run one cell; returns its per-trial metrics (numpy) and timing."""
     import jax
 
-    from mjx_legs.core import cengine, metrics, robots, rollout
+    from mjx_legs.core import cengine, robots, rollout
     from mjx_legs.study import presets, provenance, table
     from mjx_legs.study.spec import Group
 
@@ -121,10 +121,7 @@ def run_cell(a, n_legs: int, model: str, scheme: str, substeps: int) -> dict:
         run = jax.jit(jax.vmap(rollout.make_rollout(robot, settings)))
         record = jax.tree.map(np.asarray, run(params, keys))
     wall = time.perf_counter() - t0
-    times = settings.record_times()
-    m = jax.jit(jax.vmap(lambda r, d, ta: metrics.rollout_metrics(r, times, d, ta)))(
-        record, params.disabled, params.amputation_time
-    )
+    m = cengine.record_metrics(settings)(record, params.disabled, params.amputation_time)
     m = {k: np.asarray(v) for k, v in m.items()}
     keep = int(round(DIAGRAM_S * 27))
     end = slice(-int(round(3.0 * 27)), None)

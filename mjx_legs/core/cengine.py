@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_legs.core import metrics
 from mjx_legs.core import robots as rb
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.servo import np_servo_torque
@@ -51,7 +52,7 @@ def host_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _chunks(n: int, k: int) -> list[tuple[int, int]]:
+def chunk_bounds(n: int, k: int) -> list[tuple[int, int]]:
     """(lo, hi) of ``min(k, n)`` contiguous, near-equal chunks of ``range(n)``."""
     bounds = np.linspace(0, n, max(1, min(k, n)) + 1).round().astype(int)
     return [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -77,7 +78,7 @@ def run_trials(
     rset = rb.robot_set(robot)
     if workers <= 1:
         return _run_chunk(rset, settings, params, keys)
-    parts = _chunks(n, workers)
+    parts = chunk_bounds(n, workers)
     take = lambda lo, hi: jax.tree.map(lambda x: x[lo:hi], params)  # noqa: E731
     ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
     env = {"JAX_PLATFORMS": "cpu", "XLA_FLAGS": _worker_xla_flags()}
@@ -97,6 +98,14 @@ def run_trials(
             else:
                 os.environ[k] = v
     return jax.tree.map(lambda *xs: np.concatenate(xs), *records)
+
+
+@functools.cache
+def record_metrics(settings: ro.Settings):
+    """``metrics(record, disabled, amputation_time)``: :func:`metrics.rollout_metrics` of a
+    batch of records of ``settings`` (leading axis N on every argument), jitted on the host."""
+    times = settings.record_times()
+    return jax.jit(jax.vmap(lambda r, d, t: metrics.rollout_metrics(r, times, d, t)))
 
 
 def _typed(keys) -> bool:

@@ -386,7 +386,6 @@ class Loop:
     loop, the C engine jits them vmapped over its trials.
     """
 
-    n_legs: int
     ranges: np.ndarray  # (3, 2) [rad] joint ranges TC, CTr, FTi
     servos: ServoParams  # stacked over the variants: leading axis B
     init: Callable
@@ -461,7 +460,7 @@ def make_loop(robot: Robot | RobotSet, settings: Settings) -> Loop:
         )
         return ControlState(legs, buffers, targets), frame
 
-    return Loop(n_legs, np.asarray(first.joint_ranges), servos, init, control)
+    return Loop(np.asarray(first.joint_ranges), servos, init, control)
 
 
 def make_rollout(

@@ -9,7 +9,6 @@ posture, which settles a standing robot when its model is generated
 
 from __future__ import annotations
 
-import dataclasses
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -27,7 +26,7 @@ def np_servo_torque(target, q, qd, span, s, implicit: bool = True) -> np.ndarray
 
     target, q [rad], qd [rad/s]: (..., 3) per joint TC, CTr, FTi; span: (3,) [rad] each
     joint's range; s: anything with ``max_vel``, ``power``, ``vel_gain`` and ``damp`` (numbers
-    or arrays broadcastable against q, e.g. a ServoParams of numpy leaves); implicit: the
+    or arrays broadcastable against q: a Body, or a ServoParams of numpy leaves); implicit: the
     servo scheme (see :data:`mjx_legs.core.rollout.SERVO_SCHEMES`).
     """
     err = target - q
@@ -50,16 +49,7 @@ def servo_command(
     target = np.broadcast_to(np.asarray(target, float), np.shape(q))
     if body.servo == "position":
         return target.copy()
-    s = _BodyServo(body.max_vel, body.power, body.vel_gain, np.asarray(body.damp))
-    return np_servo_torque(target, q, qd, ranges[:, 1] - ranges[:, 0], s, implicit=False)
-
-
-@dataclasses.dataclass(frozen=True)
-class _BodyServo:
-    max_vel: float
-    power: float
-    vel_gain: float
-    damp: np.ndarray
+    return np_servo_torque(target, q, qd, ranges[:, 1] - ranges[:, 0], body, implicit=False)
 
 
 def hold(m: mujoco.MjModel, d: mujoco.MjData, robot: Robot, target: np.ndarray, seconds: float):

@@ -28,7 +28,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from mjx_legs.core import cengine, metrics, robots
+from mjx_legs.core import cengine, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.trial import make_trial
 from mjx_legs.study import executables, provenance, store
@@ -205,13 +205,6 @@ def run_trials(
     return out
 
 
-@functools.cache
-def _host_metrics(settings: ro.Settings):
-    """jit(vmap(rollout_metrics)) of records of ``settings``: the C engine's metrics, on host."""
-    times = settings.record_times()
-    return jax.jit(jax.vmap(lambda r, d, t: metrics.rollout_metrics(r, times, d, t)))
-
-
 def run_trials_c(
     robot,
     settings: ro.Settings,
@@ -226,7 +219,8 @@ def run_trials_c(
     params, seed, trial = _args(table, index)
     keys = jax.vmap(provenance.trial_key)(seed, trial)
     record = cengine.run_trials(robot, settings, params, keys, workers=workers)
-    m = jax.device_get(_host_metrics(settings)(record, params.disabled, params.amputation_time))
+    metrics = cengine.record_metrics(settings)
+    m = jax.device_get(metrics(record, params.disabled, params.amputation_time))
     out = {"trial": index.astype(np.int64)}
     out |= {f"m.{k}": np.asarray(v) for k, v in m.items()}
     pos = np.flatnonzero(np.isin(index, np.zeros(0, np.int64) if series is None else series))

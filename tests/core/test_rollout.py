@@ -7,7 +7,6 @@ compiled here are the single-trial ones the comparisons need.
 """
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -254,7 +253,7 @@ def test_default_timestep():
 def default_and_fine():
     """Metrics of CONVERGENCE_TRIALS intact trials (the study's randomization) of the default
     6-legged robot on the C engine, at the default step and at half of it."""
-    from mjx_legs.core import cengine, metrics
+    from mjx_legs.core import cengine
     from mjx_legs.study import presets, provenance
     from mjx_legs.study import table as tb
 
@@ -268,10 +267,7 @@ def default_and_fine():
     for substeps in (ro.Settings.substeps, 2 * ro.Settings.substeps):
         settings = ro.Settings(seconds=CONVERGENCE_SECONDS, substeps=substeps)
         rec = cengine.run_trials(robot, settings, params, keys)
-        law = functools.partial(metrics.rollout_metrics, times=settings.record_times())
-        met = jax.jit(jax.vmap(lambda r, d, t, law=law: law(r, disabled=d, amputation_time=t)))(
-            rec, params.disabled, params.amputation_time
-        )
+        met = cengine.record_metrics(settings)(rec, params.disabled, params.amputation_time)
         out.append(jax.tree.map(np.asarray, met))
     return out
 
