@@ -1,13 +1,13 @@
-"""Benchmark of the closed loop as users run it, on CPU or GPU, against the C-engine peer.
+"""Benchmark of the closed loop as users run it: MJX on CPU or GPU, and the C engine on the host.
 
 One command (see BENCHMARKS.md for the CPU and GPU runs)::
 
-    python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --peer --out b.json
+    python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --c-engine --out b.json
 
 For each robot and batch size it compiles ``jax.jit(jax.vmap(make_rollout(robot, settings)))``
-with default :class:`mjx_legs.core.rollout.Settings` (controller + learning + sensing + physics
-substeps + recording; flags override the knobs), a flat batch of (params, key) as sweeps run it,
-and reports:
+of the default model with default :class:`mjx_legs.core.rollout.Settings` (controller + learning +
+sensing + physics substeps + recording; flags override the knobs), a flat batch of (params, key)
+as sweeps run it, and reports:
 
 - ``lower_s``, ``compile_s``: tracing + lowering, and XLA compilation, timed apart from running;
   ``cache_hits``: persistent-cache hits during that compilation (only with ``--cache DIR``);
@@ -24,15 +24,16 @@ and reports:
   run really got; on GPU, the host thread); ``load_1min``: the host's 1-minute load average
   after the row. CPU timings are only as good as the host is idle.
 
-With ``--peer`` the same controller and MJCF run on the MuJoCo C engine over a thread pool and
-over a process pool (:mod:`benchmarks.cpu_peer`) at several worker counts, and the ratio MJX /
-peer (its faster pool) is reported at each robot's largest batch; the agreement of the two
-(noise off, same start) is checked over the first ``CHECK_TICKS`` ticks. The tables are printed
-last; ``--out`` gets JSON, and CSV and Markdown tables beside it.
+With ``--c-engine`` the same trials run on MuJoCo's C engine (:mod:`mjx_legs.core.cengine`, the
+study's ``engine = "c"``) on 1 and on all host cores (``--c-workers``), ``--c-trials-per-worker``
+trials per worker process; ``c_over_mjx`` is its throughput on the most workers over MJX's at
+the robot's best batch; the agreement of the two (noise off, same start and key) is checked
+over the first ``CHECK_TICKS`` ticks. The tables are printed last; ``--out`` gets JSON, and CSV
+and Markdown tables beside it.
 
 This module is the entry point (command line and the sweep over robots and batches); the MJX
 rows are :mod:`benchmarks.harness`'s, the variants and stages :mod:`benchmarks.variants`'s, the
-peer rows and the agreement check :mod:`benchmarks.peer_compare`'s, the files and tables
+C-engine rows and the agreement check :mod:`benchmarks.c_engine`'s, the files and tables
 :mod:`benchmarks.tables`'.
 """
 
@@ -52,8 +53,9 @@ if __package__ in (None, ""):  # run as a script: python benchmarks/bench.py
 
 import jax
 
-from benchmarks import cpu_peer, harness, peer_compare, tables
+from benchmarks import c_engine, harness, tables
 from benchmarks.variants import BASE, Variant, base_options, parse_variant
+from mjx_legs.core import cengine
 from mjx_legs.core import rollout as rl
 
 # --- Constants ------------------------------------------------------------------------------
@@ -112,21 +114,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--ls-iterations", type=int, default=d.ls_iterations)
     ap.add_argument("--record-every", type=int, default=d.record_every)
     ap.add_argument("--min-time", type=float, default=harness.MIN_TIMED_S, help="timed s per row")
-    ap.add_argument("--peer", action="store_true", help="also run the C-engine peer")
-    ap.add_argument("--peer-threads", default="1,all", help="worker counts, 'all' = host cores")
+    ap.add_argument("--c-engine", action="store_true", help="also time the C engine")
+    ap.add_argument("--c-workers", default="1,all", help="worker processes, 'all' = host cores")
     ap.add_argument(
-        "--peer-workers",
-        default=",".join(peer_compare.PEER_WORKERS),
-        help="peer worker kinds: threads (one process, shares the GIL), processes (one each); "
-        "1 worker runs as threads only",
-    )
-    ap.add_argument(
-        "--peer-trials-per-thread",
+        "--c-trials-per-worker",
         type=int,
-        default=peer_compare.PEER_TRIALS_PER_THREAD,
-        help="peer batch",
+        default=c_engine.TRIALS_PER_WORKER,
+        help="C-engine trials per worker process",
     )
-    ap.add_argument("--no-check", action="store_true", help="skip the peer/MJX agreement check")
+    ap.add_argument("--no-check", action="store_true", help="skip the C/MJX agreement check")
     ap.add_argument(
         "--budget-s",
         type=float,
@@ -178,11 +174,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--out", default="results/bench.json", help="JSON path (CSV and Markdown tables beside it)"
     )
     args = ap.parse_args(argv)
-    kinds = list(peer_compare.PEER_WORKERS)
-    bad = sorted(set(args.peer_workers.split(",")) - set(kinds))
-    if bad:
-        ap.error(f"--peer-workers {args.peer_workers!r}: {bad} not among {kinds}")
+    try:
+        c_workers(args.c_workers, 1)
+    except ValueError as e:
+        ap.error(str(e))
     return args
+
+
+def c_workers(spec: str, cores: int) -> list[int]:
+    """``--c-workers``: "1,all" -> [1, cores] (sorted, distinct); ValueError naming a bad item."""
+    out = set()
+    for item in spec.split(","):
+        item = item.strip()
+        if item == "all":
+            out.add(cores)
+        elif item.isdigit() and int(item) >= 1:
+            out.add(int(item))
+        else:
+            raise ValueError(f"--c-workers {spec!r}: {item!r} is neither a count >= 1 nor 'all'")
+    return sorted(out)
 
 
 def settings_of(args: argparse.Namespace) -> rl.Settings:
@@ -232,16 +242,14 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     base_opts = base_options(env["platform"], not args.no_deterministic)
     env["base_options"] = dict(base_opts)
     env["compile_workers"] = args.compile_workers
-    cores = cpu_peer.host_cores()
-    threads = sorted({cores if t == "all" else int(t) for t in args.peer_threads.split(",")})
-    kinds = args.peer_workers.split(",")
+    workers = c_workers(args.c_workers, cengine.host_cores())
     result = dict(
         env=env,
         settings=dataclasses.asdict(settings) | dict(n_ticks=settings.n_ticks),
         args=vars(args),
         variants=[dataclasses.asdict(v) for v in variants],
         mjx=[],
-        peer=[],
+        c=[],
         ratio=[],
         agreement=[],
     )
@@ -268,7 +276,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         labels = {job(n, b): ("base", n, b) for n in robots for b in plan[n]}
         for v in variants:
             labels |= {job(n, vplan[n], v): (v.name, n, vplan[n]) for n in robots if n in vplan}
-        if args.peer and not args.no_check:
+        if args.c_engine and not args.no_check:
             labels |= {job(n, 1): ("base", n, 1) for n in robots}
         labels |= {fit_job(n, b): ("fit", n, b) for n, b in fits.items()}
         result["compiled"] = []
@@ -310,8 +318,8 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         _, s, b, precision, options, stage = j
         return harness.bench_mjx(n_legs, s, b, args.min_time, precision, options, v.name, stage)
 
-    # MJX rows first (each as soon as its program is ready), then the peer and the agreement
-    # check once nothing compiles any more: the peer uses every core of the host.
+    # MJX rows first (each as soon as its program is ready), then the C engine and the
+    # agreement check once nothing compiles any more: the C engine uses every core of the host.
     for n_legs in robots:
         for batch in plan[n_legs]:
             row = mjx_row(n_legs, batch)
@@ -328,20 +336,19 @@ def run_benchmark(args: argparse.Namespace) -> dict:
                 save()
     all_compiled()
     save()
-    for n_legs in robots if args.peer else ():
-        for th in threads:
-            trials = th * args.peer_trials_per_thread
-            for kind in kinds if th > 1 else ["threads"]:
-                row = peer_compare.bench_peer(n_legs, settings, th, trials, args.min_time, kind)
-                result["peer"].append(row)
-                tables.print_row(row)
-        result["ratio"].append(peer_compare.ratio_row(n_legs, result))
+    for n_legs in robots if args.c_engine else ():
+        for w in workers:
+            trials = w * args.c_trials_per_worker
+            row = c_engine.bench_c(n_legs, settings, w, trials, args.min_time)
+            result["c"].append(row)
+            tables.print_row(row)
+        result["ratio"].append(c_engine.ratio_row(n_legs, result))
         if args.no_check:
             pass
         elif over_budget() and job(n_legs, 1) not in harness.compiled_keys():
             print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
         else:
-            for row in peer_compare.agreement(n_legs, settings, options=base_opts):
+            for row in c_engine.agreement(n_legs, settings, options=base_opts):
                 result["agreement"].append(row)
                 tables.print_agreement(row)
         save()

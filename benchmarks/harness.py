@@ -29,8 +29,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from benchmarks import cpu_peer
 from benchmarks.variants import physics_rollout
+from mjx_legs.core import cengine, robots
 from mjx_legs.core import rollout as rl
 from mjx_legs.study import compile as study_compile
 from mjx_legs.study import provenance
@@ -71,7 +71,7 @@ def environment() -> dict:
         mujoco_mjx=importlib.metadata.version("mujoco-mjx"),
         python=platform.python_version(),
         cpu_count=os.cpu_count(),
-        host_cores=cpu_peer.host_cores(),
+        host_cores=cengine.host_cores(),
         cpu_model=_cpu_model(),
         load_avg_1min=round(os.getloadavg()[0], 2),
         xla_flags=os.environ.get("XLA_FLAGS", ""),  # flags set outside the compile options
@@ -119,6 +119,12 @@ def trial_keys(batch: int, seed: int = 0) -> jax.Array:
     return provenance.trial_keys(seed, np.arange(batch))
 
 
+@functools.cache
+def bench_robot(n_legs: int) -> robots.Robot:
+    """The benchmark's robot: the default model of ``n_legs`` legs, for both engines."""
+    return robots.load_robot(n_legs)
+
+
 @dataclasses.dataclass(frozen=True)
 class Compiled:
     """A compiled ``jit(vmap(rollout))`` for one (robot, settings, batch) and its compile cost."""
@@ -137,7 +143,7 @@ _COMPILED: set[tuple] = set()
 def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True) -> tuple:
     """The arguments of a ``batch``-trial call: (params, keys), or for the "study" stage the
     engine's (params, seed, trial index); placed on the default device if ``device``."""
-    params = batched(cpu_peer.peer_params(robot), batch)
+    params = batched(rl.default_params(robot), batch)
     if stage == "study":
         args = (params, np.zeros(batch, np.uint32), np.arange(batch, dtype=np.uint32))
     else:
@@ -160,7 +166,7 @@ def compile_rollout(
     stage: "closed-loop", or "physics" (:func:`physics_rollout`). Thread-safe for distinct
     arguments: XLA compiles without the GIL, so ``compile_ahead`` runs several at once.
     """
-    robot = cpu_peer.load_robot(n_legs)
+    robot = bench_robot(n_legs)
     if stage == "study":
         fn = study_compile.program(robot, settings)
     else:
@@ -282,7 +288,7 @@ def bench_mjx(
     row: dict = dict(engine="mjx", variant=variant, legs=n_legs, batch=batch, status="ok")
     try:
         c = compile_rollout(n_legs, settings, batch, precision, options, stage)
-        args = call_args(cpu_peer.load_robot(n_legs), batch, stage)
+        args = call_args(bench_robot(n_legs), batch, stage)
         first, times, cores = time_calls(lambda: c.fn(*args), min_s)
     except Exception as e:  # XLA raises its runtime error type for memory exhaustion
         if not _is_oom(e):

@@ -12,7 +12,7 @@ For each robot and Jacobian mode (``Settings.jacobian``: MJX's ``auto`` picks sp
 code from nv >= 60, so the 20-legged robot runs sparse unless told otherwise):
 
 1. a batch of ``--batch`` states is settled: the stand pose with the study's joint jitter, then
-   ``SETTLE_STEPS`` physics steps with the servos holding the stand angles, so every foot carries
+   ``SETTLE_S`` of physics steps with the servos holding the stand angles, so every foot carries
    load and the contact set is the one of a standing robot;
 2. the step is split into the stages of ``mujoco/mjx/_src/forward.py`` (``mjx.step`` = forward +
    integrate; the split below is that file's call order, regrouped), each applied to the output
@@ -42,20 +42,24 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smooth, solver, support
 
-from benchmarks import cpu_peer
 from benchmarks.bench import _ints
 from benchmarks.harness import environment, time_calls
+from mjx_legs.core import robots
 from mjx_legs.core import rollout as rl
 from mjx_legs.study import provenance
 
-# Physics steps (dt 4.63 ms each: 0.46 s) from the jittered stand pose before timing: long
-# enough for the body to settle onto its feet, so the contacts and solver state are a
-# standing robot's, not the first step's.
-SETTLE_STEPS = 100
+# The profiled body: the as-written one, whose position servos hold the stand pose with a
+# constant ctrl (the lab's velocity servos need the servo law every step, which the stages of
+# mjx.step do not include).
+PROFILE_BODY = "as_written"
+
+# [s] simulated from the jittered stand pose before timing: long enough for the body to settle
+# onto its feet, so the contacts and solver state are a standing robot's, not the first step's.
+SETTLE_S = 0.46
 
 # [rad] std of the initial joint offsets, as the study's default TrialParams.joint_jitter, so
 # the batch's trials are distinct states (an unbatched computation would time as one trial).
-JOINT_JITTER = float(cpu_peer.peer_params(cpu_peer.load_robot(4)).joint_jitter)
+JOINT_JITTER = float(rl.TrialParams.joint_jitter)
 
 # Stage applications per timed call: enough that one call's fixed cost (dispatch, moving the
 # batch of Data in and out) is small next to the stages, which the "loop" row then removes.
@@ -116,7 +120,7 @@ def stage_inputs(m, d) -> list:
 
 
 def settled_batch(robot, mx, batch: int, seed: int = 0):
-    """``batch`` jittered stand states after SETTLE_STEPS held-stand steps; returns (data, step)."""
+    """``batch`` jittered stand states after SETTLE_S of held-stand steps; returns (data, step)."""
     qadr = jnp.asarray(robot.leg_qpos_adr)
     act = jnp.asarray(robot.leg_actuators)
     stand = jnp.asarray(robot.stand_qpos, jnp.float32)
@@ -129,7 +133,7 @@ def settled_batch(robot, mx, batch: int, seed: int = 0):
     keys = provenance.trial_keys(seed, np.arange(batch))  # trials 0..batch-1 of a study
     data = jax.jit(jax.vmap(init))(keys)
     step = jax.jit(jax.vmap(lambda d: mjx.step(mx, d)))
-    for _ in range(SETTLE_STEPS):
+    for _ in range(round(SETTLE_S / float(mx.opt.timestep))):
         data = step(data)
     return jax.block_until_ready(data), step
 
@@ -140,7 +144,7 @@ def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
     Every row also says whether the stages, run in order, gave exactly ``mjx.step``'s next
     state (``stages_compose``): if not, the split does not time what a step does.
     """
-    robot = cpu_peer.load_robot(n_legs)
+    robot = robots.load_robot(n_legs, PROFILE_BODY)
     m = rl.physics_model(robot, rl.Settings(jacobian=jacobian))
     mx = mjx.put_model(m, device=jax.local_devices()[0])
     data, step = settled_batch(robot, mx, batch)
@@ -240,7 +244,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     args.robots = _ints(args.robots)
     for n in args.robots:
-        cpu_peer.load_robot(n)  # a clear error for a robot that does not exist, before compiling
+        robots.load_robot(
+            n, PROFILE_BODY
+        )  # a clear error for a robot that does not exist, before compiling
     args.jacobian = args.jacobian.split(",")
     for j in args.jacobian:
         rl.Settings(jacobian=j)
@@ -257,7 +263,9 @@ def main(argv=None) -> list[dict]:
     rows: list[dict] = []
     for n in args.robots:
         for j in args.jacobian:
-            sparse = support.is_sparse(rl.physics_model(cpu_peer.load_robot(n), rl.Settings()))
+            sparse = support.is_sparse(
+                rl.physics_model(robots.load_robot(n, PROFILE_BODY), rl.Settings())
+            )
             if j == "dense" and "auto" in args.jacobian and not sparse:
                 print(f"  {n:>2} legs: dense is what auto chose; not run twice")
                 continue

@@ -1,8 +1,8 @@
 """The benchmark's output: the JSON, CSV and Markdown files, and the tables it prints.
 
 :func:`write_result` writes the run's result (with the speed-ups of :func:`with_speedups`) as
-JSON, its MJX and peer rows as CSV and :func:`markdown` beside it; :func:`print_table` prints the
-same tables at the end of a run, :func:`print_header`, :func:`print_row` and
+JSON, its MJX and C-engine rows as CSV and :func:`markdown` beside it; :func:`print_table`
+prints the same tables at the end of a run, :func:`print_header`, :func:`print_row` and
 :func:`print_agreement` the lines printed while it runs.
 """
 
@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from benchmarks.peer_compare import AGREEMENT_ATOL, COMPARED
+from benchmarks.c_engine import AGREEMENT_ATOL, COMPARED
 from mjx_legs.core import rollout as rl
 
 
@@ -37,12 +37,12 @@ def with_speedups(result: dict) -> None:
 
 
 def write_result(out: pathlib.Path, result: dict) -> None:
-    """``result`` as JSON at ``out``, its MJX and peer rows as CSV and its tables as Markdown
+    """``result`` as JSON at ``out``, its MJX and C-engine rows as CSV and its tables as Markdown
     beside it (same name, .csv and .md)."""
     with_speedups(result)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1, default=_json_default))
-    rows = result["mjx"] + result["peer"]
+    rows = result["mjx"] + result["c"]
     fields: list[str] = []
     for r in rows:
         fields += [k for k in r if k not in fields]
@@ -94,10 +94,9 @@ def print_row(r: dict) -> None:
         )
     else:
         print(
-            f"  c-peer {r['legs']:2d} legs {r['threads']:3d} {r.get('workers', 'threads')} x "
-            f"{r['batch']} trials: "
-            f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s, "
-            f"{r['cores_used']:.2f} cores used"
+            f"  c      {r['legs']:2d} legs {r['workers']:3d} workers x {r['batch']} trials: "
+            f"{r['steps_per_s']:.3g} steps/s, {r['sim_s_per_s']:.3g} sim-s/s "
+            f"(first call {r['first_call_s']:.1f} s)"
         )
     sys.stdout.flush()
 
@@ -105,7 +104,7 @@ def print_row(r: dict) -> None:
 def print_agreement(r: dict) -> None:
     devs = ", ".join(f"{n} {r[f'{n}_dev']:.1e}" for n in COMPARED)
     print(
-        f"  agreement {r['legs']} legs {r['mode']}: max |mjx - peer| over {r['ticks']} ticks: "
+        f"  agreement {r['legs']} legs {r['mode']}: max |mjx - c| over {r['ticks']} ticks: "
         f"{devs}; within tolerance for {r['agree_ticks']}/{r['horizon_ticks']} ticks"
     )
 
@@ -135,12 +134,11 @@ MJX_COLUMNS = (
     ("load", "load_1min", ".1f"),
     ("status", "status", "s"),
 )
-PEER_COLUMNS = (
+C_COLUMNS = (
     ("legs", "legs", "d"),
-    ("workers", "threads", "d"),
-    ("kind", "workers", "s"),
+    ("workers", "workers", "d"),
     ("trials", "batch", "d"),
-    ("cores used", "cores_used", ".2f"),
+    ("first call s", "first_call_s", ".1f"),
     ("steps/s", "steps_per_s", ".3g"),
     ("sim-s/s", "sim_s_per_s", ".3g"),
     ("leg-steps/s", "leg_steps_per_s", ".3g"),
@@ -148,13 +146,12 @@ PEER_COLUMNS = (
 )
 RATIO_COLUMNS = (
     ("legs", "legs", "d"),
-    ("mjx batch", "mjx_batch", "d"),
+    ("mjx best batch", "mjx_batch", "d"),
     ("mjx steps/s", "mjx_steps_per_s", ".3g"),
-    ("peer workers", "peer_threads", "d"),
-    ("peer kind", "peer_workers", "s"),
-    ("peer steps/s", "peer_steps_per_s", ".3g"),
-    ("mjx/peer", "ratio", ".2f"),
-    ("mjx/peer 1 thread", "ratio_vs_1_thread", ".2f"),
+    ("c workers", "c_workers", "d"),
+    ("c steps/s", "c_steps_per_s", ".3g"),
+    ("c/mjx", "c_over_mjx", ".2f"),
+    ("c 1 worker/mjx", "c_1_over_mjx", ".2f"),
 )
 AGREEMENT_COLUMNS = (
     (("legs", "legs", "d"), ("mode", "mode", "s"), ("ticks", "ticks", "d"))
@@ -169,20 +166,21 @@ def tables(result: dict) -> list[tuple[str, tuple, list[dict]]]:
     out = [
         (f"MJX closed loop on {env['device_kind']} ({env['platform']})", MJX_COLUMNS, result["mjx"])
     ]
-    if result["peer"]:
+    if result["c"]:
+        title = f"C engine on the host ({env['host_cores']} cores)"
+        out.append((title, C_COLUMNS, result["c"]))
         out.append(
-            (f"C-engine peer on the host ({env['host_cores']} cores)", PEER_COLUMNS, result["peer"])
+            ("C engine on all workers / MJX at its best batch", RATIO_COLUMNS, result["ratio"])
         )
-        out.append(("MJX at its largest batch / peer", RATIO_COLUMNS, result["ratio"]))
     if result["agreement"]:
         tol = ", ".join(f"{k} {v:g}" for k, v in AGREEMENT_ATOL.items())
-        title = f"max |MJX - peer| over the first ticks, noise off (tolerance: {tol})"
+        title = f"max |MJX - C| over the first ticks, noise off (tolerance: {tol})"
         out.append((title, AGREEMENT_COLUMNS, result["agreement"]))
     return out
 
 
 def print_table(result: dict) -> None:
-    """The summary tables: MJX rows, peer rows, ratios, agreement."""
+    """The summary tables: MJX rows, C-engine rows, ratios, agreement."""
     for title, cols, rows in tables(result):
         print(f"\n== {title} ==")
         cells = [[h for h, _, _ in cols]] + [[_fmt(r.get(k), f) for _, k, f in cols] for r in rows]

@@ -11,7 +11,7 @@ that tests of several modules check.
   as-written one, as variants of one program), named rows: intact, no feedback, lifted and fixed
   amputations, the as-written model.
 - ``bench_smoke``: benchmarks/bench.py run CI-sized; its programs stay compiled in
-  ``benchmarks.harness`` for the peer and unroll checks.
+  ``benchmarks.harness`` for the C-engine agreement and unroll checks.
 """
 
 from __future__ import annotations
@@ -142,8 +142,8 @@ def closed_loop() -> dict:
 # --- The benchmark harness --------------------------------------------------------------------
 
 BENCH_LEGS = 4
-# 10 ticks: round(0.37 s x 27 Hz) = 10 = peer_compare.CHECK_TICKS, so the smoke run's batch-1
-# program is the one the peer agreement check needs.
+# 10 ticks: round(0.37 s x 27 Hz) = 10 = c_engine.CHECK_TICKS, so the smoke run's batch-1
+# program is the one the C-engine agreement check needs.
 BENCH_SECONDS = 0.37
 BENCH_SETTINGS = ro.Settings(seconds=BENCH_SECONDS)
 
@@ -156,8 +156,8 @@ def bench_smoke(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     legs, seconds = BENCH_LEGS, BENCH_SECONDS
-    argv = f"--robots {legs} --batches 1,2 --seconds {seconds} --peer --peer-threads 1,2"
-    argv += f" --peer-trials-per-thread 2 --min-time 0 --out {out}"
+    argv = f"--robots {legs} --batches 1,2 --seconds {seconds} --c-engine --c-workers 1,2"
+    argv += f" --c-trials-per-worker 2 --min-time 0 --out {out}"
     # The optimization-study paths: variants (one Settings knob, the physics-only stage), the
     # compile-only memory fit of the study program, all compiled up front on 2 threads.
     argv += f" --variant u2:unroll=2 --variant phys:stage=physics --variant-batches {legs}=2"

@@ -1,11 +1,10 @@
 """The per-leg controller in plain numpy (float64), written straight from docs/model.md §1.
 
 The one numpy reference of :mod:`mjx_legs.core.controller`: tests/core/test_controller.py
-checks the JAX controller against it, and the C-engine peer (benchmarks/cpu_peer.py) runs it.
-The numbers are the model's, written out here, not read from the controller module, so a
-changed constant there shows up as a disagreement. Every function is vectorized over any
-leading axes: ``a``, ``o`` are (..., 2), every other state field and input is (...), so the
-same code runs one leg (shape ()) or trials x legs (N, L).
+checks the JAX controller against it. The numbers are the model's, written out here, not read
+from the controller module, so a changed constant there shows up as a disagreement. Every
+function is vectorized over any leading axes: ``a``, ``o`` are (..., 2), every other state field
+and input is (...), so the same code runs one leg (shape ()) or trials x legs (N, L).
 """
 
 from __future__ import annotations

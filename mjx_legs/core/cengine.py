@@ -14,7 +14,8 @@
   pose and the sensor noise come from the same per-trial keys, so both engines draw the same
   numbers.
 
-Trials are split into contiguous chunks over worker processes (one per core by default). A
+Trials are split into contiguous chunks over worker processes (one per core by default), kept
+for the later calls of the process, so that they start and compile their controllers once. A
 trial's result does not depend on the chunking: each trial has its own ``MjData`` and the
 controllers of different trials never interact.
 
@@ -30,6 +31,7 @@ import dataclasses
 import functools
 import multiprocessing
 import os
+from concurrent.futures.process import BrokenProcessPool
 
 import jax
 import jax.numpy as jnp
@@ -80,23 +82,15 @@ def run_trials(
         return _run_chunk(rset, settings, params, keys)
     parts = chunk_bounds(n, workers)
     take = lambda lo, hi: jax.tree.map(lambda x: x[lo:hi], params)  # noqa: E731
-    ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
-    env = {"JAX_PLATFORMS": "cpu", "XLA_FLAGS": _worker_xla_flags()}
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # inherited by the spawned workers only while they start
+    pool = _pool(workers)
+    futures = [
+        pool.submit(_run_chunk, rset, settings, take(lo, hi), keys[lo:hi]) for lo, hi in parts
+    ]
     try:
-        with concurrent.futures.ProcessPoolExecutor(len(parts), mp_context=ctx) as pool:
-            futures = [
-                pool.submit(_run_chunk, rset, settings, take(lo, hi), keys[lo:hi])
-                for lo, hi in parts
-            ]
-            records = [f.result() for f in futures]
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        records = [f.result() for f in futures]
+    except BrokenProcessPool:
+        _POOLS.pop(workers, None)  # a worker died (killed, out of memory): start afresh next time
+        raise
     return jax.tree.map(lambda *xs: np.concatenate(xs), *records)
 
 
@@ -112,8 +106,29 @@ def _typed(keys) -> bool:
     return isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
 
 
+# Worker pools of this process by size, kept between calls: a worker keeps its jitted
+# controllers (_controllers), so later calls (a study's next chunk) neither start processes
+# nor compile again.
+_POOLS: dict[int, concurrent.futures.ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    if workers not in _POOLS:
+        ctx = multiprocessing.get_context("spawn")  # fork is unsafe once JAX has started threads
+        _POOLS[workers] = concurrent.futures.ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_worker_init, initargs=(_worker_xla_flags(),)
+        )
+    return _POOLS[workers]
+
+
+def _worker_init(xla_flags: str) -> None:
+    # Before the worker's first JAX call: the host CPU only (a worker on a GPU host would
+    # otherwise reserve device memory), one XLA thread (the workers fill the cores, one each).
+    os.environ["XLA_FLAGS"] = xla_flags
+    jax.config.update("jax_platforms", "cpu")
+
+
 def _worker_xla_flags() -> str:
-    # One XLA thread per worker: the workers already fill the cores, one each.
     extra = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     return f"{os.environ.get('XLA_FLAGS', '')} {extra}".strip()
 

@@ -2,7 +2,7 @@
 checks speed), its options, and its out-of-memory handling.
 
 CI-sized: the 4-legged robot, batch 1 and 2, 10 controller ticks; the smoke run's programs are
-the session's ``bench_smoke`` (tests/programs.py), reused by the peer agreement tests.
+the session's ``bench_smoke`` (tests/programs.py), reused by the C-engine agreement tests.
 """
 
 import contextlib
@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from benchmarks import bench, cpu_peer, harness, peer_compare, variants
+from benchmarks import bench, c_engine, harness, variants
 from tests.programs import BENCH_LEGS as LEGS
 from tests.programs import BENCH_SECONDS as SECONDS
 from tests.programs import BENCH_SETTINGS as SETTINGS
@@ -22,7 +22,7 @@ from tests.programs import BENCH_SETTINGS as SETTINGS
 
 def test_settings_match_the_smoke_run():
     assert bench.settings_of(bench.parse_args(["--seconds", str(SECONDS)])) == SETTINGS
-    assert SETTINGS.n_ticks == peer_compare.CHECK_TICKS
+    assert SETTINGS.n_ticks == c_engine.CHECK_TICKS
 
 
 @pytest.mark.slow
@@ -53,31 +53,28 @@ def test_harness_runs_end_to_end(bench_smoke):
     [fit] = saved["fit"]
     assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
     assert fit["compile_s"] > 0
-    peer = saved["peer"]
-    assert [(r["threads"], r["workers"]) for r in peer] == [
-        (1, "threads"),
-        (2, "threads"),
-        (2, "processes"),
-    ]
-    assert all(r["steps_per_s"] > 0 for r in peer)
-    assert saved["ratio"][0]["peer_steps_per_s"] == max(r["steps_per_s"] for r in peer[1:])
-    assert saved["ratio"][0]["mjx_batch"] == 2 and saved["ratio"][0]["ratio"] > 0
+    c = saved["c"]
+    assert [(r["workers"], r["batch"]) for r in c] == [(1, 2), (2, 4)]
+    assert all(r["steps_per_s"] > 0 and r["first_call_s"] > 0 for r in c)
+    [ratio] = saved["ratio"]
+    assert ratio["c_workers"] == 2 and ratio["c_steps_per_s"] == c[1]["steps_per_s"]
+    # Over MJX's best base row (variants do not count).
+    best = max(mjx[:2], key=lambda r: r["steps_per_s"])
+    assert ratio["mjx_batch"] == best["batch"] and ratio["mjx_steps_per_s"] == best["steps_per_s"]
+    assert ratio["c_over_mjx"] == pytest.approx(c[1]["steps_per_s"] / best["steps_per_s"])
     assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
-    assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(peer) + 1
-    # The ratio to the peer uses base rows only.
-    assert saved["ratio"][0]["mjx_steps_per_s"] == mjx[1]["steps_per_s"]
-    assert "| mjx/peer |" in out.with_suffix(".md").read_text()
+    assert out.with_suffix(".csv").read_text().count("\n") == len(mjx) + len(c) + 1
+    assert "| c/mjx |" in out.with_suffix(".md").read_text()
     # The table comes last.
     tail = text[text.index("== MJX closed loop") :]
-    assert "steps/s" in tail and "mjx/peer" in tail and "max |MJX - peer|" in tail
+    assert "steps/s" in tail and "c/mjx" in tail and "max |MJX - C|" in tail
     assert text.rstrip().splitlines()[-1].startswith("wrote ")
 
 
 @pytest.mark.slow
 def test_unrolled_substeps_compute_the_same_trial(bench_smoke):
     """Settings.unroll changes the loop structure, not the arithmetic."""
-    robot = cpu_peer.load_robot(LEGS)  # the peer's (as-written) body
-    args = harness.call_args(robot, 2)
+    args = harness.call_args(harness.bench_robot(LEGS), 2)
     base = harness.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
     unrolled = harness.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
     for name in ("pos", "o", "load", "alpha"):
@@ -111,10 +108,11 @@ def test_batch_plan():
     assert plan == {6: [1, 32], 20: [1, 64]}
 
 
-def test_peer_workers_are_checked():
+def test_c_workers_are_checked():
+    assert bench.c_workers("1,all", 16) == [1, 16] and bench.c_workers("2,2,1", 2) == [1, 2]
     with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()) as err:
-        bench.parse_args(["--peer-workers", "threads,fibers"])
-    assert "fibers" in err.getvalue() and "processes" in err.getvalue()
+        bench.parse_args(["--c-workers", "1,many"])
+    assert "'many'" in err.getvalue() and "'all'" in err.getvalue()
 
 
 def test_out_of_memory_ends_the_robots_sweep(monkeypatch, tmp_path):
