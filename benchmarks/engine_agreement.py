@@ -25,7 +25,7 @@ if __package__ in (None, ""):  # run as a script: python benchmarks/engine_agree
 import jax
 import numpy as np
 
-from mjx_legs.core import cengine, robots
+from mjx_legs.core import cengine, models, robots
 from mjx_legs.core import rollout as ro
 
 FRICTIONS = (0.9, 1.0, 1.1)
@@ -35,14 +35,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="benchmarks/engine_agreement.py",
                                  description=__doc__.split("\n")[0])  # fmt: skip
     ap.add_argument("--robots", default="4,6,8,20")
-    ap.add_argument("--model", default=ro.DEFAULT_MODEL)
+    ap.add_argument("--model", default=models.DEFAULT_MODEL)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--pos-tol", type=float, default=1e-3, help="[m] root position")
     ap.add_argument("--o-tol", type=float, default=1e-2, help="CPG outputs")
     ap.add_argument("--out", type=pathlib.Path, default=None)
     a = ap.parse_args(argv)
     a.robots = [robots.validate_leg_count(int(x)) for x in a.robots.split(",")]
-    ro.parse_model(a.model)
+    models.resolve(a.model)
     return a
 
 
@@ -53,12 +53,10 @@ def first_disagreement(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
 
 
 def compare(n_legs: int, model: str, seconds: float, pos_tol: float, o_tol: float) -> dict:
-    body, sensing = ro.parse_model(model)
-    robot = robots.load_robot(n_legs, body)
-    from mjx_legs.core import sensing as sn
-
+    m = models.resolve(model)
+    robot = robots.load_robot(n_legs, m.body)
     settings = ro.Settings(seconds=seconds)
-    p = ro.default_params(robot, noise_std=0.0, sensing=sn.SENSING[sensing])
+    p = ro.default_params(robot, noise_std=0.0, sensing=models.sensing_params(m.sensing))
     params = jax.tree.map(lambda x: np.stack([x] * len(FRICTIONS)), p)
     params = dataclasses.replace(params, friction=np.asarray(FRICTIONS, np.float32))
     keys = jax.vmap(jax.random.key)(np.arange(len(FRICTIONS)))

@@ -350,16 +350,16 @@ def diagrams(rows: list[dict], a, path: pathlib.Path) -> None:
 
 def main(argv=None) -> int:
     a = parse_args(argv)
-    from mjx_legs.core import rollout
+    from mjx_legs.core import models
 
-    a.model_name = a.model or rollout.DEFAULT_MODEL
-    rollout.parse_model(a.model_name)  # a clear error before anything runs
+    a.model_name = a.model or models.DEFAULT_MODEL
+    models.resolve(a.model_name)  # a clear error before anything runs
     a.table_sets = [(a.model_name, a.trials)]
     if a.table_sets_arg:
         a.table_sets = []
         for item in a.table_sets_arg:
             model, _, n = item.rpartition(":")
-            rollout.parse_model(model)
+            models.resolve(model)
             a.table_sets.append((model, int(n)))
     if not a.table_only:
         for n_legs in a.robots:

@@ -12,9 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_legs.core import robots
+from mjx_legs.core import models, robots
 from mjx_legs.core import rollout as ro
-from mjx_legs.core import sensing as sn
 from mjx_legs.core.trial import make_trial
 
 N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
@@ -23,7 +22,7 @@ N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
 # default 88-126, as_written 3-38. After only 15 s the default's split is not complete yet
 # (31-76 in 4 trials).
 SPLIT_DEG = 45.0
-MODELS = (ro.DEFAULT_MODEL, "as_written")
+MODELS = (models.DEFAULT_MODEL, "as_written")
 
 pytestmark = pytest.mark.slow
 
@@ -31,15 +30,17 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def runs():
     """Metrics of TRIALS intact trials per model (keys 0..TRIALS-1), as numpy."""
-    parsed = [ro.parse_model(m) for m in MODELS]
-    bodies = tuple(b for b, _ in parsed)
+    parsed = [models.resolve(m) for m in MODELS]
+    bodies = tuple(m.body for m in parsed)
     rs = robots.load_set(N_LEGS, bodies)
     settings = ro.Settings(seconds=SECONDS)
     trial = make_trial(rs, settings)
 
     params = [
-        ro.default_params(rs, body=float(i), sensing=sn.SENSING[s], joint_jitter=0.02)
-        for i, (_, s) in enumerate(parsed)
+        ro.default_params(
+            rs, body=float(i), sensing=models.sensing_params(m.sensing), joint_jitter=0.02
+        )
+        for i, m in enumerate(parsed)
         for _ in range(TRIALS)
     ]
     keys = jnp.concatenate([jax.random.split(jax.random.key(0), TRIALS)] * len(MODELS))
@@ -59,7 +60,7 @@ def contralateral_deg(m) -> np.ndarray:
 
 def test_default_splits_left_from_right(runs):
     default, written = (
-        contralateral_deg(runs[ro.DEFAULT_MODEL]),
+        contralateral_deg(runs[models.DEFAULT_MODEL]),
         contralateral_deg(runs["as_written"]),
     )
     assert np.mean(default >= SPLIT_DEG) >= 0.75, default
@@ -67,10 +68,13 @@ def test_default_splits_left_from_right(runs):
 
 
 def test_default_locks_a_pattern_within_seconds(runs):
-    t = runs[ro.DEFAULT_MODEL]["gait_time"]
+    t = runs[models.DEFAULT_MODEL]["gait_time"]
     assert np.isfinite(t).all(), t
     assert np.median(t) < np.median(runs["as_written"]["gait_time"]), (
         t,
         runs["as_written"]["gait_time"],
     )
-    assert not runs[ro.DEFAULT_MODEL]["fell"].any() and not runs[ro.DEFAULT_MODEL]["diverged"].any()
+    assert (
+        not runs[models.DEFAULT_MODEL]["fell"].any()
+        and not runs[models.DEFAULT_MODEL]["diverged"].any()
+    )

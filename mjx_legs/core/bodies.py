@@ -129,15 +129,19 @@ BODY_BASES = ("as_written", "lab")
 DEFAULT_BODY = "lab"
 
 
-def parse_ingredients(name: str, allowed: tuple[str, ...], kind: str) -> frozenset[str]:
+def parse_ingredients(
+    name: str, allowed: tuple[str, ...], kind: str, registered: tuple[str, ...] = BODY_BASES
+) -> frozenset[str]:
     """The lab ingredients a name switches on: "as_written" (none) or "lab" (all of ``allowed``),
-    then "+ingredient" / "-ingredient" terms. Raises ValueError naming the ``kind`` and value."""
+    then "+ingredient" / "-ingredient" terms. Raises ValueError naming the ``kind`` and value
+    (and the ``registered`` names, which the caller also accepts)."""
     parts = re.split(r"([+-])", str(name))
     base, terms = parts[0], list(zip(parts[1::2], parts[2::2], strict=True))
     if base not in BODY_BASES:
         raise ValueError(
-            f"unknown {kind} {name!r}: it must start with one of {', '.join(BODY_BASES)}, "
-            f"optionally followed by +ingredient or -ingredient ({', '.join(allowed)})"
+            f"unknown {kind} {name!r}: one of {', '.join(registered)}, or "
+            f"{' or '.join(BODY_BASES)} followed by +ingredient or -ingredient terms "
+            f"({', '.join(allowed)})"
         )
     out = set(allowed) if base == "lab" else set()
     for sign, ingredient in terms:

@@ -28,7 +28,8 @@ import pathlib
 import mujoco
 import numpy as np
 
-from mjx_legs.core.bodies import DEFAULT_BODY, LAB_CONTACT_STIFFNESS, Body, parse_body
+from mjx_legs.core import models
+from mjx_legs.core.bodies import DEFAULT_BODY, LAB_CONTACT_STIFFNESS, Body
 from mjx_legs.core.robots import (
     COMMITTED_BODIES,
     JOINTS,
@@ -281,13 +282,13 @@ def generate_mjcf(
     n_legs: int, body: str | None = None, pairs_per_segment: int | None = None
 ) -> str:
     """The MJCF text of an ``n_legs`` robot with body variant ``body``
-    (:func:`mjx_legs.core.bodies.parse_body`; default DEFAULT_BODY), standing in its neutral
+    (:func:`mjx_legs.core.models.spec`; default DEFAULT_BODY), standing in its neutral
     posture (keyframe "stand")."""
     body = body or DEFAULT_BODY
     lay = layout(n_legs, pairs_per_segment)
-    spec = parse_body(body)
+    spec = models.spec(body)
     # Build once without a keyframe to find the root height that puts the feet on the floor.
-    bare = Robot(n_legs, _xml(lay, None, spec, body), body)
+    bare = Robot(n_legs, _xml(lay, None, spec, body), body, spec)
     m = bare.mj_model
     d = mujoco.MjData(m)
     qpos = m.qpos0.copy()
@@ -299,7 +300,7 @@ def generate_mjcf(
     # Feet start just touching the floor (1 mm above, so the first step settles them gently).
     qpos[2] = -lowest + FOOT_RADIUS + 1e-3
     # On soft contacts, at the height where the standing robot settles.
-    robot = Robot(n_legs, _xml(lay, qpos, spec, body), body)
+    robot = Robot(n_legs, _xml(lay, qpos, spec, body), body, spec)
     m = robot.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = qpos
@@ -327,7 +328,7 @@ def calibrate_foot_timeconst(
 ) -> float:
     """The foot solref time constant [s] at which the standing robot presses its feet in by
     load / ``stiffness`` (C engine, bisection on log time constant). Used to set LAB_BODY."""
-    spec = parse_body(body)
+    spec = models.spec(body)
 
     def mean_stiffness(tc: float) -> float:
         b = dataclasses.replace(spec, foot_timeconst=tc)

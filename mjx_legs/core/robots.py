@@ -20,7 +20,8 @@ import pathlib
 import mujoco
 import numpy as np
 
-from mjx_legs.core.bodies import DEFAULT_BODY, Body, body_ingredients, parse_body
+from mjx_legs.core import models
+from mjx_legs.core.bodies import DEFAULT_BODY, Body
 
 MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
 JOINTS = ("TC", "CTr", "FTi")
@@ -94,20 +95,22 @@ class Robot:
     """A robot, its MJCF and the ids the controller needs, resolved once on the host.
 
     Hashable and static: it may be closed over by jitted code. Arrays are numpy.
-    body: the body variant's name (:func:`parse_body`).
+    body: the body variant's name (:func:`mjx_legs.core.models.spec`); spec: its numbers,
+    carried with the robot (to the C engine's worker processes too).
     """
 
     n_legs: int
     xml: str = dataclasses.field(repr=False)
     body: str = DEFAULT_BODY
+    spec: Body = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
+
+    def __post_init__(self):
+        if self.spec is None:
+            object.__setattr__(self, "spec", models.spec(self.body))
 
     @property
     def leg_names(self) -> tuple[str, ...]:
         return leg_names(self.n_legs)
-
-    @functools.cached_property
-    def spec(self) -> Body:
-        return parse_body(self.body)
 
     @functools.cached_property
     def mj_model(self) -> mujoco.MjModel:
@@ -258,7 +261,7 @@ def load_robot(n_legs: int, body: str = DEFAULT_BODY) -> Robot:
     body variant.
     """
     validate_leg_count(n_legs)
-    body_ingredients(body)
+    spec = models.spec(body)
     path = model_path(n_legs, body)
     if path.exists():
         xml = path.read_text()
@@ -267,7 +270,7 @@ def load_robot(n_legs: int, body: str = DEFAULT_BODY) -> Robot:
         from mjx_legs.core import mjcf
 
         xml = mjcf.generate_mjcf(n_legs, body)
-    return Robot(n_legs=n_legs, xml=xml, body=body)
+    return Robot(n_legs=n_legs, xml=xml, body=body, spec=spec)
 
 
 def load_set(n_legs: int, bodies: tuple[str, ...] | list[str]) -> RobotSet:

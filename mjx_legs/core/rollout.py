@@ -172,25 +172,6 @@ class TrialParams:
     yaw_jitter: jax.Array | float = 0.0
 
 
-# --- Named models: a body variant and a sensing map -----------------------------------------
-
-MODEL_INGREDIENTS = ("sensing", *bodies.BODY_INGREDIENTS)
-# The default model: the default body (mjx_legs.core.bodies.DEFAULT_BODY) with the lab's sensing.
-DEFAULT_MODEL = bodies.DEFAULT_BODY
-
-
-def parse_model(name: str) -> tuple[str, str]:
-    """A model name -> (body variant name, sensing name).
-
-    A model is "as_written" or "lab", optionally followed by "+ingredient" / "-ingredient"
-    terms over MODEL_INGREDIENTS ("sensing" and the body ingredients), e.g. "lab-servo" or
-    "as_written+sensing". Raises ``ValueError`` naming what is wrong.
-    """
-    on = bodies.parse_ingredients(name, MODEL_INGREDIENTS, "model")
-    sensing = "lab" if "sensing" in on else "as_written"
-    return bodies.body_name(on - {"sensing"}), sensing
-
-
 def default_params(robot: Robot | RobotSet, **overrides) -> TrialParams:
     """An intact, adaptive trial with the study's parameters (float32 leaves)."""
     n_legs = robot.n_legs

@@ -19,7 +19,8 @@ Both come from one noisy reading per controller tick, run through one moving mea
 
 ``unit`` is the robot's weight per leg times ``load_unit`` when ``per_weight`` is 1, else
 ``load_unit`` newtons. All parameters are traced numbers (:class:`SensingParams`), so every
-sensing variant runs in one compiled program; :data:`SENSING` names the two of the project.
+sensing variant runs in one compiled program; LAB and AS_WRITTEN are the two of the project
+(named in :mod:`mjx_legs.core.models`).
 """
 
 from __future__ import annotations
@@ -77,7 +78,6 @@ AS_WRITTEN = SensingParams(
     cpg_offset=0.0,
     err_clip=0.0,
 )
-SENSING = {"lab": LAB, "as_written": AS_WRITTEN}
 
 
 def validate(p: SensingParams, where: str = "sensing") -> SensingParams:

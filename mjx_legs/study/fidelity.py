@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import models
 from mjx_legs.study.spec import Group, Study, StudyError, validate
 
-INGREDIENTS = ro.MODEL_INGREDIENTS
+INGREDIENTS = models.INGREDIENTS
 
 
 @dataclasses.dataclass(frozen=True)

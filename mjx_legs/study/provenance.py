@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import importlib.metadata
@@ -31,7 +32,7 @@ import jax
 import numpy as np
 
 import mjx_legs
-from mjx_legs.core import cengine, gaits, robots
+from mjx_legs.core import cengine, gaits, models, robots
 from mjx_legs.study.spec import Study, to_json
 
 if TYPE_CHECKING:
@@ -54,6 +55,7 @@ RESULT_MODULES = (
     "core.metrics",
     "core.trial",
     "core.cengine",
+    "core.models",
     "study.schema",
     "study.spec",
     "study.patterns",
@@ -139,6 +141,9 @@ def run_key(
     fields = {
         "study": texts[0] if len(texts) == 1 else texts,
         "model": robot.model_hash,
+        # A registered model's numbers are not in the source: the MJCF holds only part of a
+        # body (not its servo), so the bodies and sensing maps are hashed as numbers.
+        "entries": model_entries(studies, robot),
         "code": code_hash(),
         "chunk_size": plan.chunk_size,
         "tile": plan.tile,
@@ -152,6 +157,20 @@ def run_key(
         **versions(),
     }
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def model_entries(studies: Sequence[Study], robot: robots.Robot | robots.RobotSet) -> dict:
+    """The numbers of the models a run uses: each body variant of ``robot`` and each sensing
+    map of the studies' groups (:mod:`mjx_legs.core.models`), as JSON-ready dicts."""
+    members = robots.robot_set(robot).members
+    maps = sorted({models.resolve(g.model).sensing for s in studies for g in s.groups})
+    return {
+        "bodies": {r.body: dataclasses.asdict(r.spec) for r in members},
+        "sensing": {
+            name: {k: float(v) for k, v in dataclasses.asdict(models.sensing_params(name)).items()}
+            for name in maps
+        },
+    }
 
 
 def git_commit() -> str:

@@ -52,7 +52,7 @@ import tomllib
 from collections.abc import Mapping
 
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import robots
+from mjx_legs.core import models, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.schema import Invalid, is_number, param
@@ -146,7 +146,7 @@ def _amputation(v) -> None:
 
 def _model(v) -> None:
     try:
-        ro.parse_model(v)
+        models.resolve(v)
     except ValueError as e:
         raise Invalid(v, str(e)) from None
 
@@ -277,11 +277,12 @@ class Group:
         help="how a disabled leg is held: lift (lifted clear of the ground) or fix (frozen)",
     )  # fmt: skip
     model: str = param(
-        ro.DEFAULT_MODEL, kind="traced", unit="-", type=str, check=_model,
+        models.DEFAULT_MODEL, kind="traced", unit="-", type=str, check=_model,
         columns=("model", "body", "sensing"),
         allowed="a model name, e.g. lab, as_written, lab-servo",
-        help="the robot's body and sensing (docs/model.md §7): lab, as_written, or either with "
-        "+ingredient / -ingredient terms; traced as a body index and a sensing map",
+        help="the robot's body and sensing (docs/model.md §7): lab, as_written, an entry of "
+        "mjx_legs.core.models, or lab / as_written with +ingredient / -ingredient terms; traced "
+        "as a body index and a sensing map",
     )  # fmt: skip
 
     @property

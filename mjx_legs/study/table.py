@@ -26,8 +26,8 @@ import jax
 import numpy as np
 
 from mjx_legs.core import controller as ctl
+from mjx_legs.core import models
 from mjx_legs.core import rollout as ro
-from mjx_legs.core import sensing as sn
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.spec import (
     AMPUTATION_MODES,
@@ -112,7 +112,7 @@ class _Rows:
             "controller": controller,
             "body": f32(body_index),
             "sensing": jax.tree.map(
-                lambda *xs: f32(xs), *[sn.SENSING[str(name)] for name in t.sensing]
+                lambda *xs: f32(xs), *[models.sensing_params(str(name)) for name in t.sensing]
             ),
             "amputation_time": f32(np.where(amputated, t.amputation_time, np.inf)),
             "amputation_mode": f32(np.where(amputated, mode, 0)),
@@ -141,7 +141,7 @@ a_fast, b_slow, b_fast, alpha_fixed, learn after :func:`mjx_legs.core.controller
 noise_std, friction (the draw), joint_jitter [rad], yaw_jitter [rad], amputation_time [s]
 (float32); ``disabled`` (N, L) bool, the one encoding of an amputation (no leg: none), with its
 ``pattern`` ("L1,R3", "" for none) and ``n_amputated`` (int); ``body`` and ``sensing`` (str), the
-body variant and sensing map the model names (:func:`mjx_legs.core.rollout.parse_model`).
+body variant and sensing map the model names (:func:`mjx_legs.core.models.resolve`).
 """
 
 
@@ -201,7 +201,7 @@ def _derived(study, g: Group, n_legs: int, n: int, pats, rng) -> dict[str, np.nd
     for i, p in enumerate(pats or ()):
         disabled[i, list(p)] = True
     lo, hi = study.friction
-    body, sensing = ro.parse_model(g.model)
+    model = models.resolve(g.model)
     full = lambda v, dtype=np.float32: np.full(n, v, dtype)  # noqa: E731
     return {
         **{k: full(getattr(cp, k)) for k in (*RATE_FIELDS, "alpha_fixed", "learn")},
@@ -209,8 +209,8 @@ def _derived(study, g: Group, n_legs: int, n: int, pats, rng) -> dict[str, np.nd
         "disabled": disabled,
         "pattern": np.array([patterns.pattern_name(np.flatnonzero(d), n_legs) for d in disabled]),
         "n_amputated": disabled.sum(axis=1).astype(np.int64),
-        "body": np.array([body] * n),
-        "sensing": np.array([sensing] * n),
+        "body": np.array([model.body] * n),
+        "sensing": np.array([model.sensing] * n),
     }
 
 

@@ -17,7 +17,10 @@ def test_body_variant_names():
     assert bodies.body_name(set()) == "as_written" and bodies.body_name({"servo"}) == (
         "as_written+servo"
     )
-    for bad, match in (("labx", "must start with"), ("lab-wheels", "unknown body ingredient")):
+    for bad, match in (
+        ("labx", "unknown body .labx.: one of"),
+        ("lab-wheels", "unknown body ingredient"),
+    ):
         with pytest.raises(ValueError, match=match):
             robots.load_robot(6, bad)
 

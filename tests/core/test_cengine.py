@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_legs.core import cengine, robots
+from mjx_legs.core import cengine, models, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core import servo as sv
 from mjx_legs.study import spec as st
@@ -58,7 +58,8 @@ def test_engines_agree_on_the_first_ticks(engine_reference, c_results):
 
 
 def test_results_do_not_depend_on_the_chunking():
-    robot = robots.load_set(4, ("as_written", ro.DEFAULT_MODEL))  # a position and a velocity servo
+    # a position and a velocity servo
+    robot = robots.load_set(4, ("as_written", models.DEFAULT_MODEL))
     settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
     p = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
     params = jax.tree.map(lambda x: np.stack([x] * 3), p)
