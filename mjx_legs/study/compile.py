@@ -132,7 +132,8 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     Each comes from this process's memory, else from the executables store (no tracing,
     mjx_legs.study.executables), else it is lowered here and compiled; per-device executables
     compile in parallel threads (XLA releases the GIL), and JAX's persistent compilation cache,
-    when enabled, serves devices after the first. Newly compiled ones go into the store.
+    when enabled, serves devices after the first. Programs compiled here go into the store
+    (not those JAX's persistent cache served: :mod:`mjx_legs.study.executables`).
     """
     index = np.zeros(tile * (len(devices) if placement == "spmd" else 1), np.int64)
     args = _args(table, index)
@@ -154,10 +155,10 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
                 lowered[key] = program(robot, settings).lower(*_place(args, where))
     workers = max(1, min(len(lowered), os.cpu_count() or 1))
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-        compiled = list(pool.map(lambda low: low.compile(), lowered.values()))
+        stored_as = [names[k] for k in lowered]
+        compiled = list(pool.map(executables.compile_and_store, lowered.values(), stored_as))
     for key, exe in zip(lowered, compiled, strict=True):
         _COMPILED[key], _SOURCE[key] = exe, "compiled"
-        executables.save(names[key], exe)
     return [_COMPILED[k] for k in keys]
 
 

@@ -13,6 +13,11 @@ file, then a rename), so a killed run leaves no half-written entry. Entries are 
 only a directory you wrote yourself, as with any cache. A file that fails to load is reported
 and recompiled over, never trusted.
 
+Only programs compiled in this process are stored (:func:`compile_and_store`). An executable
+that JAX's persistent cache served serializes without the code of its host functions: on CPU a
+fresh process loads it, and its first call fails ("Function wrapped_sine not found"). Such a
+program is used, not stored; the next run gets it from JAX's cache again.
+
 The key (:func:`key`) hashes the caller's description of the program (for a study: the model,
 the settings, the tile, the placement and the devices) with everything else that can change the
 compiled code or its results: the source of the package's result-producing modules and of the
@@ -29,6 +34,7 @@ import json
 import os
 import pathlib
 import pickle
+import threading
 import warnings
 
 import jax
@@ -49,6 +55,20 @@ JAX_OPTIONS = (
 # Modules of mjx_legs whose source is part of the key: the ones that produce results (they
 # build the program) and study.compile (it defines the program's inputs and outputs).
 SOURCE_MODULES = provenance.PROGRAM_MODULES
+
+
+# Persistent-cache hits per thread: compile_and_store asks whether its own compile was one
+# (programs compile on several threads at once).
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"
+_local = threading.local()
+
+
+def _count_hit(event: str, **_kwargs) -> None:
+    if event == _CACHE_HIT:
+        _local.hits = getattr(_local, "hits", 0) + 1
+
+
+jax.monitoring.register_event_listener(_count_hit)
 
 
 def directory() -> pathlib.Path | None:
@@ -122,6 +142,16 @@ def load(name: str, devices):
     except Exception as e:  # a truncated, foreign or incompatible file: never trusted
         warnings.warn(f"{file}: not loadable ({type(e).__name__}: {e}); compiling", stacklevel=2)
         return None
+
+
+def compile_and_store(lowered, name: str | None):
+    """``lowered.compile()``, stored as ``name`` when it was compiled here and not served by
+    JAX's persistent cache (module docstring); ``name`` None: not stored."""
+    before = getattr(_local, "hits", 0)
+    compiled = lowered.compile()
+    if name is not None and getattr(_local, "hits", 0) == before:
+        save(name, compiled)
+    return compiled
 
 
 def save(name: str, compiled) -> pathlib.Path | None:

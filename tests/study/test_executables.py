@@ -2,6 +2,8 @@
 
 import os
 import pathlib
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -21,9 +23,8 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     monkeypatch.setenv(executables.ENV, str(tmp_path))
     table = tb.expand(STUDY, 4)
     # The engine's own key for this robot (a RobotSet of the table's bodies), so a program an
-    # earlier test compiled in this process is reused. A CPU executable that JAX's persistent
-    # compilation cache served instead serializes without all of its code ("Function ... not
-    # found" when the stored copy runs): an open problem of the store.
+    # earlier test compiled in this process is reused (saved here directly: the engine stores
+    # only programs it compiled itself, see the test below).
     robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     devices = jax.local_devices()[:1]
     (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
@@ -63,3 +64,33 @@ def test_executable_store_key_names_the_program_and_its_environment(monkeypatch)
     monkeypatch.delenv(executables.ENV)  # default: beside JAX's persistent cache, if any
     cache = jax.config.jax_compilation_cache_dir
     assert executables.directory() == (pathlib.Path(cache) / executables.SUBDIR if cache else None)
+
+
+def _fresh_process(cache, store) -> dict[str, str]:
+    worker = pathlib.Path(__file__).with_name("store_worker.py")
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    root = pathlib.Path(__file__).resolve().parents[2]
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), env.get("PYTHONPATH")]))
+    out = subprocess.run(
+        [sys.executable, str(worker), str(cache), str(store)],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    return dict(line.split(" ", 1) for line in out.stdout.splitlines() if " " in line)
+
+
+@pytest.mark.slow
+def test_programs_served_by_the_persistent_cache_are_not_stored(tmp_path):
+    """With JAX's persistent cache on, a warm rerun never fails on a stored program: one that
+    the cache served (whose serialized form lacks its host functions on CPU) is not stored."""
+    cache, store = tmp_path / "jax-cache", tmp_path / "store"
+    first = _fresh_process(cache, store)  # compiled here: stored
+    assert (first["source"], first["hit"], first["stored"]) == ("compiled", "0", "1")
+    second = _fresh_process(cache, store)  # loaded from the store, runs
+    assert second["source"] == "store" and second["value"] == first["value"]
+    (store / "small-program.exe").unlink()
+    third = _fresh_process(cache, store)  # the persistent cache serves it: used, not stored
+    assert (third["source"], third["hit"], third["stored"]) == ("compiled", "1", "0")
+    assert third["value"] == first["value"]
+    fourth = _fresh_process(cache, store)  # so the next run compiles (from the cache) again
+    assert fourth["source"] == "compiled" and fourth["value"] == first["value"]
