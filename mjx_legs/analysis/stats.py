@@ -7,6 +7,8 @@ cannot be computed is ``(nan, nan)``.
 
 - :func:`proportion_ci`: Wilson score interval of a fraction (``scipy.stats.binomtest``).
 - :func:`mean_ci`: Student t interval of a mean (``scipy.stats.t``).
+- :func:`mean_difference_ci`, :func:`proportion_difference_ci`: intervals of the difference of
+  two independent samples' means (Welch) and fractions (Newcombe's score interval).
 - :func:`bootstrap_ci`: bootstrap interval of any statistic of one or more independent samples
   (``scipy.stats.bootstrap``; BCa, percentile where BCa is undefined; fixed seed).
 - :func:`time_to_event`: Kaplan-Meier median of right-censored times (gait formation,
@@ -67,6 +69,48 @@ def mean_ci(x, confidence_level: float = CONFIDENCE) -> tuple[float, float, floa
         return mean, mean, mean
     lo, hi = scipy.stats.t.interval(confidence_level, x.size - 1, loc=mean, scale=sem)
     return mean, float(lo), float(hi)
+
+
+def mean_difference_ci(x, y, confidence_level: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(mean(x) - mean(y), lo, hi) of two independent samples' finite values (same unit).
+
+    Welch's interval: the difference -+ t(df) * sqrt(s_x^2 / n_x + s_y^2 / n_y), df by the
+    Welch-Satterthwaite formula. Fewer than 2 finite values in either sample: (d, nan, nan);
+    both samples constant: the zero-width interval (d, d).
+    """
+    x, y = (np.asarray(v, float).ravel() for v in (x, y))
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if x.size == 0 or y.size == 0:
+        return math.nan, math.nan, math.nan
+    d = float(x.mean() - y.mean())
+    if x.size < 2 or y.size < 2:
+        return d, math.nan, math.nan
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    se = math.sqrt(vx + vy)
+    if se == 0.0:
+        return d, d, d
+    df = (vx + vy) ** 2 / (vx**2 / (x.size - 1) + vy**2 / (y.size - 1))
+    half = float(scipy.stats.t.ppf(1 - (1 - confidence_level) / 2, df)) * se
+    return d, d - half, d + half
+
+
+def proportion_difference_ci(
+    k1: int, n1: int, k2: int, n2: int, confidence_level: float = CONFIDENCE
+) -> tuple[float, float, float]:
+    """(k1/n1 - k2/n2, lo, hi): Newcombe's hybrid score interval of a difference of fractions.
+
+    Built from the two Wilson intervals (:func:`proportion_ci`; Newcombe 1998, method 10), so,
+    like them, it stays inside [-1, 1] and does not collapse at 0 or 1. Either n = 0: all NaN.
+    """
+    if int(n1) == 0 or int(n2) == 0:
+        return math.nan, math.nan, math.nan
+    p1, p2 = k1 / n1, k2 / n2
+    (l1, u1), (l2, u2) = (
+        proportion_ci(k1, n1, confidence_level),
+        proportion_ci(k2, n2, confidence_level),
+    )
+    d = p1 - p2
+    return d, d - math.hypot(p1 - l1, u2 - p2), d + math.hypot(u1 - p1, p2 - l2)
 
 
 def bootstrap_ci(

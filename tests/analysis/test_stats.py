@@ -197,3 +197,26 @@ def test_km_edges():
     assert a.median == 2.5
     km = stats.time_to_event([0.0, 0.0, 1.0], 5.0)  # an event at 0 s (locked at once)
     assert km.median == 0.0
+
+
+def test_welch_interval_matches_scipy():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0.3, 0.1, 40), rng.normal(0.25, 0.2, 25)
+    d, lo, hi = stats.mean_difference_ci(np.append(x, np.nan), y)  # NaN dropped
+    want = scipy.stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
+    assert d == pytest.approx(x.mean() - y.mean())
+    assert (lo, hi) == pytest.approx((want.low, want.high), rel=1e-10)
+    assert stats.mean_difference_ci([1.0, 1.0], [0.5, 0.5]) == (0.5, 0.5, 0.5)
+    assert math.isnan(stats.mean_difference_ci([1.0], y)[1])
+    assert all(math.isnan(v) for v in stats.mean_difference_ci([], y))
+
+
+def test_newcombe_interval_of_the_published_example():
+    """Newcombe (1998), Statistics in Medicine 17:873, Table II, example (a): 56/70 - 48/80,
+    method 10: 0.0524 to 0.3339."""
+    d, lo, hi = stats.proportion_difference_ci(56, 70, 48, 80)
+    assert d == pytest.approx(0.2)
+    assert (round(lo, 4), round(hi, 4)) == (0.0524, 0.3339)
+    d, lo, hi = stats.proportion_difference_ci(10, 10, 0, 10)  # the edges stay inside [-1, 1]
+    assert d == 1.0 and 0 < lo < 1 and hi == pytest.approx(1.0)
+    assert all(math.isnan(v) for v in stats.proportion_difference_ci(1, 0, 1, 2))
