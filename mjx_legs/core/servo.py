@@ -29,10 +29,12 @@ def np_servo_torque(target, q, qd, span, s, implicit: bool = True) -> np.ndarray
     or arrays broadcastable against q: a Body, or a ServoParams of numpy leaves); implicit: the
     servo scheme (see :data:`mjx_legs.core.rollout.SERVO_SCHEMES`).
     """
+    # np.minimum / np.maximum rather than np.clip: the same values, at a fraction of np.clip's
+    # per-call cost on these small arrays (the C engine calls this every physics step).
     err = target - q
-    v = np.clip(0.5 * s.max_vel * err, -s.max_vel, s.max_vel)
+    v = np.minimum(np.maximum(0.5 * s.max_vel * err, -s.max_vel), s.max_vel)
     limit = s.power * np.tanh(np.abs(2.0 * err / span) + s.damp)
-    tau = np.clip(s.vel_gain * (v - qd), -limit, limit)
+    tau = np.minimum(np.maximum(s.vel_gain * (v - qd), -limit), limit)
     return tau + s.vel_gain * qd if implicit else tau
 
 
