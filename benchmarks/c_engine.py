@@ -121,19 +121,25 @@ def agreement(
         mjx_rec = jax.device_get(c.fn(params, trial_keys(1)))
         c_rec = cengine.run_trials(robot, settings, params, trial_keys(1), workers=1)
         row: dict = dict(legs=n_legs, mode=mode, ticks=n_frames * settings.record_every)
-        within = np.ones(settings.n_records, bool)
+        first_out = settings.n_records
         for name in COMPARED:
-            a = np.asarray(getattr(mjx_rec, name), np.float64)[0]
-            b = np.asarray(getattr(c_rec, name), np.float64)[0]
-            dev = np.abs(a - b).reshape(settings.n_records, -1).max(axis=1)  # per frame
+            a = np.asarray(getattr(mjx_rec, name), np.float64)
+            b = np.asarray(getattr(c_rec, name), np.float64)
+            dev = np.abs(a - b)[0].reshape(settings.n_records, -1).max(axis=1)  # per frame
             row[f"{name}_dev"] = float(dev[:n_frames].max())
             row[f"{name}_dev_all"] = float(dev.max())
-            within &= dev <= AGREEMENT_ATOL[name]
-        first_out = int(np.argmin(within)) if not within.all() else settings.n_records
+            first_out = min(first_out, int(first_disagreement(a, b, AGREEMENT_ATOL[name])[0]))
         row["agree_ticks"] = first_out * settings.record_every
         row["horizon_ticks"] = settings.n_ticks
         out.append(row)
     return out
+
+
+def first_disagreement(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
+    """(N,) the first record index per trial where |a - b| > tol anywhere; T if never.
+    a, b: (N, T, ...) records of the same trials on the two engines."""
+    bad = np.abs(a - b).reshape(a.shape[0], a.shape[1], -1).max(-1) > tol  # (N, T)
+    return np.where(bad.any(1), bad.argmax(1), a.shape[1])
 
 
 def ratio_row(n_legs: int, result: dict) -> dict:

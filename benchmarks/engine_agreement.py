@@ -25,6 +25,7 @@ if __package__ in (None, ""):  # run as a script: python benchmarks/engine_agree
 import jax
 import numpy as np
 
+from benchmarks.c_engine import first_disagreement
 from mjx_legs.core import cengine, models, robots
 from mjx_legs.core import rollout as ro
 
@@ -44,12 +45,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     a.robots = [robots.validate_leg_count(int(x)) for x in a.robots.split(",")]
     models.resolve(a.model)
     return a
-
-
-def first_disagreement(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
-    """(N,) the first record index per trial where |a - b| > tol anywhere; T if never."""
-    bad = np.abs(a - b).reshape(a.shape[0], a.shape[1], -1).max(-1) > tol  # (N, T)
-    return np.where(bad.any(1), bad.argmax(1), a.shape[1])
 
 
 def compare(n_legs: int, model: str, seconds: float, pos_tol: float, o_tol: float) -> dict:

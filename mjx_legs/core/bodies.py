@@ -154,9 +154,10 @@ def parse_ingredients(
     return frozenset(out)
 
 
-def body_ingredients(name: str) -> frozenset[str]:
-    """The lab ingredients of a body variant name (raises ValueError naming what is wrong)."""
-    return parse_ingredients(name, tuple(BODY_INGREDIENTS), "body")
+def body_ingredients(name: str, registered: tuple[str, ...] = BODY_BASES) -> frozenset[str]:
+    """The lab ingredients of a body variant name (raises ValueError naming what is wrong and
+    the ``registered`` names the caller also accepts)."""
+    return parse_ingredients(name, tuple(BODY_INGREDIENTS), "body", registered)
 
 
 def body_name(ingredients: frozenset[str] | set[str]) -> str:
@@ -169,6 +170,6 @@ def body_name(ingredients: frozenset[str] | set[str]) -> str:
     return minus if len(off) < len(on) else plus
 
 
-def parse_body(name: str) -> Body:
+def parse_body(name: str, registered: tuple[str, ...] = BODY_BASES) -> Body:
     """The :class:`Body` of a variant name such as "lab", "as_written+servo" or "lab-contact"."""
-    return body_of(body_ingredients(name))
+    return body_of(body_ingredients(name, registered))

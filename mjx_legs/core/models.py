@@ -99,11 +99,7 @@ def spec(body: str) -> Body:
     ("as_written+servo", "lab-contact")."""
     if body in BODIES:
         return BODIES[body]
-    return bodies.body_of(
-        bodies.parse_ingredients(
-            body, tuple(bodies.BODY_INGREDIENTS), "body", registered=tuple(BODIES)
-        )
-    )
+    return bodies.parse_body(body, registered=tuple(BODIES))
 
 
 def sensing_params(name: str) -> sn.SensingParams:

@@ -1,31 +1,25 @@
 """mjx_legs.analysis.engines: the side-by-side of two engines' results of the same trials."""
 
-import json
-
 import numpy as np
 import pytest
-import xarray as xr
 
 from mjx_legs.analysis import engines as en
 from mjx_legs.core.gaits import GAIT_CLASSES
+from tests.helpers import fake_dataset, intact_study
 
 
-def results(n=40, legs=4, speed=0.3, seed=0) -> xr.Dataset:
-    """A minimal results file: n trials of ``legs`` legs, half trotting."""
+def results(n=40, legs=4, speed=0.3, seed=0):
+    """An intact results file of n trials: half trotting and formed at 5-6 s, half neither."""
     rng = np.random.default_rng(seed)
-    trot = GAIT_CLASSES.index("trot")
-    return xr.Dataset(
-        {
-            "fell": ("trial", np.zeros(n, bool)),
-            "diverged": ("trial", np.zeros(n, bool)),
-            "walk_speed_end": ("trial", speed + 0.01 * rng.standard_normal(n)),
-            "gait_class_end": ("trial", np.where(np.arange(n) % 2, trot, 0)),
-            "duty_end": (("trial", "leg"), 0.7 + 0.01 * rng.standard_normal((n, legs))),
-            "alpha_end": (("trial", "leg"), 0.03 + 0.001 * rng.standard_normal((n, legs))),
-            "gait_time": ("trial", np.where(np.arange(n) % 2, 5.0 + rng.random(n), np.inf)),
-        },
-        coords={"trial": np.arange(n), "friction": ("trial", np.linspace(0.9, 1.1, n))},
-        attrs={"n_legs": legs, "study": json.dumps({"seconds": 30.0})},
+    half = np.arange(n) % 2 == 1
+    return fake_dataset(
+        intact_study(trials=n),
+        legs,
+        walk_speed_end=speed + 0.01 * rng.standard_normal(n),
+        gait_class_end=np.where(half, GAIT_CLASSES.index("trot"), 0),
+        gait_time=np.where(half, 5.0 + rng.random(n), np.inf),
+        duty_end=0.7 + 0.01 * rng.standard_normal((n, legs)),
+        alpha_end=0.03 + 0.001 * rng.standard_normal((n, legs)),
     )
 
 
