@@ -49,7 +49,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def compare(n_legs: int, model: str, seconds: float, pos_tol: float, o_tol: float) -> dict:
     m = models.resolve(model)
-    robot = robots.load_robot(n_legs, m.body)
+    robot = robots.load_robot(n_legs, m.body, m.pairs_per_segment)
     settings = ro.Settings(seconds=seconds)
     p = ro.default_params(robot, noise_std=0.0, sensing=models.sensing_params(m.sensing))
     params = jax.tree.map(lambda x: np.stack([x] * len(FRICTIONS)), p)

@@ -118,7 +118,10 @@ def physics_rollout(robot, settings: rl.Settings):
     The same model, substeps and tick loop as :func:`mjx_legs.core.rollout.make_rollout`, driven by
     an open-loop command (OPEN_LOOP_AMPLITUDE at OPEN_LOOP_HZ) instead of the controllers;
     ``key`` draws the initial joint offsets (OPEN_LOOP_JITTER); ``params`` is not read.
+    MJX's JAX physics only (``settings.physics`` "jax").
     """
+    if settings.physics != "jax":
+        raise ValueError(f"stage=physics times MJX's JAX physics, not physics={settings.physics}")
     mx = mjx.put_model(rl.physics_model(robot, settings), device=jax.local_devices()[0])
     act = jnp.asarray(robot.leg_actuators).reshape(-1)
     stand = jnp.asarray(robot.stand_qpos, jnp.float32)[jnp.asarray(robot.leg_qpos_adr)]

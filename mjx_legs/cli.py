@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from mjx_legs.analysis import summary
-from mjx_legs.core import gaits, robots
+from mjx_legs.core import cengine, gaits, robots
 from mjx_legs.presentation import plots, report, video
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, presets
@@ -59,20 +59,24 @@ def walk(args) -> int:
     g = study.groups[0]
     for n in study.robots:
         table = tb.expand(study, n)
-        robot = robots.load_set(n, table.bodies)
-        plan = pl.make_plan(robot, settings, len(table), devices)
+        robot = robots.load_set(n, table.variants)
         t0 = time.perf_counter()
-        exe = cp.compile_program(robot, settings, table, plan.tile, devices, "device")
-        t_compile = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        out = cp.run_trials(exe, table, table.trial, plan, devices, series=table.trial)
+        if study.engine == "c":  # MuJoCo's C engine: nothing to compile but the controllers
+            t_compile, where = 0.0, f"the C engine, {cengine.host_cores()} host cores"
+            out = cp.run_trials_c(robot, settings, table, table.trial, series=table.trial)
+        else:
+            plan = pl.make_plan(robot, settings, len(table), devices)
+            exe = cp.compile_program(robot, settings, table, plan.tile, devices, "device")
+            t_compile, where = time.perf_counter() - t0, f"MJX on {devices[0].device_kind}"
+            t0 = time.perf_counter()
+            out = cp.run_trials(exe, table, table.trial, plan, devices, series=table.trial)
         t_run = time.perf_counter() - t0
         steps = len(table) * settings.n_ticks * settings.substeps
         names = robot.leg_names
         print(
             f"{n}-legged robot, model {g.model}, {len(table)} trial(s) x {study.seconds:g} s, "
             f"mode {g.mode}; compile {t_compile:.1f} s, run {t_run:.1f} s "
-            f"({steps / t_run:,.0f} physics steps/s on {devices[0].device_kind})"
+            f"({steps / t_run:,.0f} physics steps/s, {where})"
         )
         summaries = []
         for i in range(len(table)):
@@ -145,7 +149,10 @@ def _summary(m: dict, names, amputation_time) -> dict:
         lines += motion_lines({"end": "last 3 s"}) + [
             f"  gait formed    {fmt_time(m['gait_time'])}; gait at the end: {out['gait_end']}",
         ]
+    out["heading_change_deg"] = float(np.degrees(m["heading_change"]))
     lines += [
+        f"  heading        {out['heading_change_deg']:+.0f} deg over the trial (unwrapped: a "
+        "full circle is 360; > 0: left)",
         f"  alpha (last 3 s{' before amputation' if amputation_time is not None else ''}): "
         + " ".join(f"{n}:{a:.4f}" for n, a in zip(names, m["alpha_pre"], strict=True)),
         f"  phase lag behind {names[0]} [deg], last 3 s: {deg(m['rel_phase_end'][0])}",

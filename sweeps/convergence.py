@@ -110,7 +110,7 @@ def run_cell(a, n_legs: int, model: str, scheme: str, substeps: int) -> dict:
     group = Group(name="intact", trials=a.trials, model=model)
     study = presets.preset("paper", "intact", seed=a.seed, robots=(n_legs,), groups=(group,))
     rows = table.expand(study, n_legs)
-    robot = robots.load_set(n_legs, rows.bodies)
+    robot = robots.load_set(n_legs, rows.variants)
     params = jax.tree.map(np.asarray, rows.params())
     keys = provenance.trial_keys(a.seed, rows.trial)
     settings = rollout.Settings(seconds=a.seconds, substeps=substeps, servo_scheme=scheme)

@@ -71,6 +71,10 @@ def fake_results(table, n_series=2, n_time=5):
         walk = res["m.speed_end"] + np.abs(rng.normal(0, 0.02, n))
         res[f"m.walk_speed_{w}"] = walk.astype(np.float32)
         res[f"m.turn_rate_{w}"] = rng.normal(0.0, 10.0, n).astype(np.float32)
+    # turning up to two full circles either way, a straight track for every trial
+    track = np.linspace(0.0, 1.0, 11)[None, :] * rng.uniform(-4 * np.pi, 4 * np.pi, (n, 1))
+    res["m.heading_track"] = track.astype(np.float32)
+    res["m.heading_change"] = res["m.heading_track"][:, -1].copy()
     return res
 
 
@@ -116,10 +120,12 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
         "speed_pre": np.full(n, 0.1),
         "speed_end": np.full(n, 0.1),
         "heading_change": np.zeros(n),
+        "heading_track": np.zeros((n, int(study.seconds) + 1)),
         "gait_time": np.full(n, 2.0),
         "readapt_time": np.where(amputated, 1.0, np.nan),
         "alpha_pre": 0.03 * (1 + 0.02 * rng.standard_normal((n, L))),
         "alpha_end": 0.03 * (1 + 0.02 * rng.standard_normal((n, L))),
+        "alpha_cut": 0.03 * (1 + 0.02 * rng.standard_normal((n, L))),
         "duty_pre": np.full((n, L), 0.5),
         "duty_end": np.full((n, L), 0.5),
         "rel_phase_pre": np.broadcast_to(rel, (n, L, L)).copy(),
@@ -181,7 +187,7 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
 
 def older_file(ds):
     """``ds`` as a results file of an older version leaves it: without the metrics added since
-    (store.STAND_INS: the walking speed and the turn rate)."""
+    (store.STAND_INS: the walking speed, the turn rate and the heading track)."""
     return ds.drop_vars([name for name in store.STAND_INS if name in ds.variables])
 
 

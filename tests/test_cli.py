@@ -2,12 +2,15 @@
 before compiling (any compile fails these tests); `report` runs on results files."""
 
 import argparse
+import json
 
 import numpy as np
 import pytest
 
 from mjx_legs import cli
+from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
+from mjx_legs.study import compile as cp
 from mjx_legs.study import options
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
@@ -89,6 +92,27 @@ def test_walk_study_is_a_one_group_study_of_the_options():
                        {"trials": 3, "amputation": ("L1",), "b_slow": 0.001})  # fmt: skip
     for k, v in tb.expand(same, 4).columns().items():
         np.testing.assert_array_equal(v, table.columns()[k], err_msg=k)
+
+
+def test_walk_on_the_c_engine_runs_the_c_engine(tmp_path, capsys):
+    """``walk --engine c`` runs its trial on MuJoCo's C engine (no MJX program: this module's
+    fixture refuses one), and that trial is trial 0 of the same study on the study runner's
+    C-engine path (the same metrics)."""
+    argv = ["--robots", "4", "--seconds", "1", "--engine", "c"]
+    assert cli.main(["walk", *argv, "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "the C engine" in text and "MJX" not in text
+    got = json.loads((tmp_path / "walk-4legs.json").read_text())[0]
+    parser = argparse.ArgumentParser()
+    options.add_trial_arguments(parser, cli.WALK)
+    study = options.trial_study(parser.parse_args(argv))
+    table = tb.expand(study, 4)
+    rset = robots.load_set(4, table.variants)
+    ref = cp.run_trials_c(rset, study.settings(), table, table.trial, workers=1)
+    assert got["walk_speed_end"] == pytest.approx(float(ref["m.walk_speed_end"][0]), rel=1e-5)
+    assert got["heading_change_deg"] == pytest.approx(
+        float(np.degrees(ref["m.heading_change"][0])), abs=1e-3
+    )
 
 
 def test_sweep_and_cli_reject_bad_options_before_compiling(no_compile, tmp_path, capsys):

@@ -142,7 +142,8 @@ PARTS = (
          "median relative drift of alpha between the last two 3 s windows",
          "<", ALPHA_DRIFT_MAX, "", measures.alpha_settled),
     Part(4, "a", "alpha of the remaining legs rises",
-         "median relative change of remaining legs' alpha (end / before - 1)",
+         "median relative change of remaining legs' alpha (end / before - 1) minus intact "
+         "legs' over the same windows",
          ">", 0.0, "%+", measures.remaining_alpha_change),
     Part(4, "b", "stance phases lengthen",
          "median change of remaining legs' duty factor (end - before)",
@@ -291,14 +292,28 @@ def evaluate(results: Results) -> list[dict]:
     """Every claim on every robot of ``results``: part rows, then the per-robot and overall
     aggregate rows (``part`` = "" for a claim without parts; ``kind`` says which row is what:
     "part", "robot", "claim")."""
-    robots = sorted(results)
+    parts = []
+    for number in STATEMENTS:
+        for n in sorted(results):
+            for p in parts_of(number):
+                row = _row(p, n, p.measured_by(n, results[n]))
+                row["kind"] = "part"
+                parts.append(row)
+    return aggregate(parts)
+
+
+def aggregate(part_rows: list[dict]) -> list[dict]:
+    """The claims table of its part rows: per claim, each robot's part rows, that robot's
+    aggregate row (claims of several parts), then the claim's overall row (the verdict rules
+    of the module docstring)."""
+    robots = sorted({r["robot"] for r in part_rows})
     rows = []
     for number in STATEMENTS:
         per_robot = {}
         for n in robots:
-            parts = [_row(p, n, p.measured_by(n, results[n])) for p in parts_of(number)]
-            for p in parts:
-                p["kind"] = "part"
+            parts = [r for r in part_rows if r["claim"] == number and r["robot"] == n]
+            if not parts:
+                continue
             rows += parts
             by_letter = {}
             for p in parts:
@@ -306,14 +321,34 @@ def evaluate(results: Results) -> list[dict]:
             per_robot[n] = combine([best(v) for v in by_letter.values()])
             if len(parts) > 1:
                 rows.append(_aggregate(number, n, per_robot[n], "robot"))
-        measured = [n for n in robots if per_robot[n] != NOT_MEASURED]
-        overall = combine([per_robot[n] for n in robots]) if robots else NOT_MEASURED
-        if robots and measured:
+        measured = [n for n in per_robot if per_robot[n] != NOT_MEASURED]
+        overall = combine(list(per_robot.values())) if per_robot else NOT_MEASURED
+        if measured:
             overall = combine([per_robot[n] for n in measured])
         row = _aggregate(number, "all", overall, "claim")
         row["note"] = "robots measured: " + (", ".join(map(str, measured)) or "none")
         rows.append(row)
     return rows
+
+
+def update(previous: list[dict], new: list[dict], parts: Sequence[tuple[int, str]]) -> list[dict]:
+    """``previous`` claims table with the part rows ``parts`` ((claim, letter) pairs) taken
+    from ``new`` on every robot ``new`` measured them on, and the aggregates recomputed: a
+    table where only the measures that changed are measured again. Each row keeps its
+    ``source`` (which results it read)."""
+    take = {
+        (r["claim"], r["part"], r["robot"]): r
+        for r in new
+        if r["kind"] == "part" and (r["claim"], r["part"]) in set(parts)
+        and r["verdict"] != NOT_MEASURED
+    }  # fmt: skip
+    old = [r for r in previous if r["kind"] == "part"]
+    keys = {(r["claim"], r["part"], r["robot"]) for r in old}
+    merged = [take.get((r["claim"], r["part"], r["robot"]), r) for r in old]
+    merged += [r for k, r in take.items() if k not in keys]
+    order = {(p.claim, p.letter): i for i, p in enumerate(PARTS)}
+    merged.sort(key=lambda r: (r["claim"], r["robot"], order.get((r["claim"], r["part"]), 99)))
+    return aggregate(merged)
 
 
 def _aggregate(claim: int, robot, v: str, kind: str) -> dict:

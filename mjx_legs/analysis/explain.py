@@ -288,8 +288,9 @@ def _explain_claim4(rows, results) -> list[str]:
     out = [
         _sentence(
             p["a"],
-            "Remaining legs' alpha, last 3 s against the 3 s before the amputation (median change)",
-            "the claim needs a rise (> 0)",
+            "Remaining legs' alpha, last 3 s against the 3 s before the amputation (median "
+            "change), minus intact legs' change over the same windows",
+            "the claim needs a rise beyond the intact robot's own (> 0)",
         ),
         _sentence(
             p["b"],

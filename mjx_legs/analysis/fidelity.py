@@ -10,19 +10,12 @@ import pathlib
 
 import numpy as np
 
+from mjx_legs.analysis import summary
+from mjx_legs.analysis.measures import expected_gaits  # claim 2's gait per robot
 from mjx_legs.analysis.summary import MOTION
 from mjx_legs.core import gaits
 from mjx_legs.study import fidelity as ablation
 from mjx_legs.study import store
-
-# The gait each robot is expected to show (the study's claim 2). Waves count in either
-# direction here; the direction is reported separately.
-EXPECTED_GAIT = {4: ("trot",), 6: ("bipod",), 8: ("wave_forward", "wave_backward")}
-EXPECTED_GAIT_LARGE = ("wave_forward", "wave_backward")
-
-
-def expected_gaits(n_legs: int) -> tuple[str, ...]:
-    return EXPECTED_GAIT.get(n_legs, EXPECTED_GAIT_LARGE)
 
 
 def _nan_stat(fn, x: np.ndarray) -> float:
@@ -40,8 +33,8 @@ def cell_row(ds, group: str) -> dict:
 
     Fractions of each gait class (end window); over the end window, mean and sd of the walking
     speed [m/s] (along the body's heading, ``walk_speed_end``), of the net speed [m/s] (along
-    the initial heading, ``speed_end``) and of the turn rate [deg/s] (> 0: left,
-    ``turn_rate_end``), and the fraction walking forward (walking speed > 0); median
+    the initial heading, ``speed_end``) and of the magnitude of the turn rate [deg/s]
+    (``|turn_rate_end|``), the fraction walking forward (walking speed > 0); median
     gait-formed time (+inf counts as never), converged alpha and duty factor (means over legs
     and trials), and the circular-mean contralateral (L_j vs R_j) and ipsilateral (L_j vs
     L_j+1) phase differences [deg], each averaged over the leg pairs. ``note``: what a file of
@@ -51,7 +44,7 @@ def cell_row(ds, group: str) -> dict:
     n_legs = ds.sizes["leg"]
     k = n_legs // 2
     cls = np.asarray(sel["gait_class_end"].values, int)
-    motion = {k: np.asarray(store.metric(sel, name).values, float) for k, name in MOTION.items()}
+    motion = {k: summary.motion_values(sel, k) for k in MOTION}
     rel = np.asarray(sel["rel_phase_end"].values, float)  # (N, L, L)
     contra = rel[:, np.arange(k), np.arange(k) + k]
     ipsi = rel[:, np.arange(k - 1), np.arange(1, k)] if k > 1 else np.zeros((len(cls), 0))
@@ -68,6 +61,8 @@ def cell_row(ds, group: str) -> dict:
         **{f"{k}_mean": _nan_stat(np.nanmean, x) for k, x in motion.items()},
         **{f"{k}_sd": _nan_stat(np.nanstd, x) for k, x in motion.items()},
         "forward": float(np.mean(motion["walk_speed"] > 0)),
+        "keeps_heading": float(summary.keeps_heading(sel).mean()),
+        "heading_abs_median": float(np.median(np.abs(summary.heading_change_deg(sel)))),
         "formed_median_s": float(np.median(gait_time)),
         "formed_frac": float(np.mean(np.isfinite(gait_time))),
         "alpha": float(np.nanmean(sel["alpha_end"].values)),
@@ -110,9 +105,9 @@ def markdown(rows: list[dict]) -> str:
     files of an older version (marked *) under it."""
     head = (
         "| legs | cell | model | n | expected gait | classes (end window) | walking speed m/s "
-        "| forward | net speed m/s | turn °/s "
+        "| forward | net speed m/s | \\|turn\\| °/s | \\|heading\\| median | within 45° "
         "| formed (median, frac) | alpha | duty | contra | \\|contra\\| | ipsi |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
@@ -120,7 +115,9 @@ def markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['n_legs']} | {r['cell']} | {r['model']} | {r['trials']} | {r['expected']:.0%} "
             f"| {_top_gaits(r)} | {_mean_sd(r, 'walk_speed', 3)}{older} "
-            f"| {r['forward']:.0%} | {_mean_sd(r, 'net_speed', 3)} | {_mean_sd(r, 'turn_rate', 1)} "
+            f"| {r['forward']:.0%} | {_mean_sd(r, 'net_speed', 3)} "
+            f"| {_mean_sd(r, 'turn_abs', 1).lstrip('+')} "
+            f"| {r['heading_abs_median']:.0f}° | {r['keeps_heading']:.0%} "
             f"| {r['formed_median_s']:.1f} s, {r['formed_frac']:.0%} "
             f"| {r['alpha']:.3f} | {r['duty']:.2f} | {r['contra_deg']:+.0f}° "
             f"| {r['contra_abs_deg']:.0f}° | {r['ipsi_deg']:+.0f}° |"

@@ -60,15 +60,16 @@ FLUCTUATION_WINDOW_S = metrics.STEADY_S
 def expected_gaits(n_legs: int) -> tuple[str, ...]:
     """Gait classes of gaits.GAIT_CLASSES that claim 2 expects on ``n_legs`` legs.
 
-    4: trot; 6: bipod; 8 and more: a metachronal wave in either direction (the direction is
+    4: trot; 6: bipod; 8 and more: a metachronal wave in either direction, one wave of the
+    body or a wave on each side (``gaits.WAVE_CLASSES``, docs/model.md §6; the direction is
     reported separately: the study's millipede waves run from the back to the front, which
-    gaits calls "wave_forward").
+    gaits calls "forward").
     """
     if n_legs == 4:
         return ("trot",)
     if n_legs == 6:
         return ("bipod",)
-    return ("wave_forward", "wave_backward")
+    return gaits.WAVE_CLASSES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -362,12 +363,40 @@ def alpha_settled(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
 # --- Claim 4: after an amputation -------------------------------------------------------------
 
 
+def intact_alpha_change(ds: xr.Dataset) -> np.ndarray:
+    """(n,) per intact trial that did not fail: mean over legs of alpha_end / alpha_cut - 1,
+    the change between the windows an amputated trial of its group calls "pre" and "end"."""
+    ok = ~_failed(ds)
+    a, b = ds.alpha_cut.values, ds.alpha_end.values
+    change = np.nanmean(b / np.where(a > 0, a, np.nan) - 1.0, axis=1)
+    return _finite(change[ok])
+
+
 def remaining_alpha_change(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:
-    """4a: the remaining legs' alpha, last 3 s over the 3 s before the amputation, minus 1."""
+    """4a: how much more the remaining legs' alpha rises than an intact robot's over the same
+    windows: the median relative change of the remaining legs' alpha (last 3 s over the 3 s
+    before the amputation, minus 1) minus the intact trials' median relative change between
+    the same windows (``alpha_cut`` to ``alpha_end``), with its bootstrap interval.
+
+    alpha is still rising at the amputation time (REPORT.md §9), so the amputated trials' change
+    alone reads the ongoing convergence as well; without intact results that carry
+    ``alpha_cut`` (files of an older version), the part is not measured.
+    """
     ds, src = amputation_trials(res)
     if ds is None:
         return missing(src)
-    return _median(remaining_change(ds, "alpha_pre", "alpha_end", True), src)
+    intact, isrc = intact_trials(res)
+    if intact is None or "alpha_cut" not in intact:
+        why = isrc if intact is None else f"{isrc}: no alpha_cut (a file of an older version)"
+        return missing(f"needs intact trials at the same windows; {why}")
+    amputated = _finite(remaining_change(ds, "alpha_pre", "alpha_end", True))
+    ref = intact_alpha_change(intact)
+    m = _median_difference(amputated, ref, f"{src} vs {isrc}", min(len(amputated), len(ref)))
+    note = (
+        f"remaining legs {np.median(amputated):+.1%}, intact legs {np.median(ref):+.1%} over "
+        "the same windows"
+    )
+    return dataclasses.replace(m, note=note)
 
 
 def remaining_duty_change(n: int, res: Mapping[str, xr.Dataset]) -> Measurement:

@@ -5,13 +5,16 @@ appear in the file.
 Walking: a trial walks if it did not fall, did not diverge and its walking speed over the
 last 3 s (``walk_speed_end``: velocity along the body's current heading, after the amputation if
 there was one) exceeds WALKING_MIN_SPEED.
-Speeds and turn rate, each over the last 3 s: mean over the trials with a finite value, with the
+Speeds and turning, each over the last 3 s: mean over the trials with a finite value, with the
 half-width of its 95 % Student t interval (:func:`mjx_legs.analysis.stats.mean_ci`), of the
 walking speed ``walk_speed_end`` [m/s], the net speed ``speed_end`` [m/s] (displacement along
 the trial's initial heading per second: a robot that turns while it walks has a smaller one) and
-the turn rate ``turn_rate_end`` [deg/s] (> 0: to the left). A file of an older version, without
-the walking speed, reads the net speed in its place (:func:`mjx_legs.study.store.metric`); its
-rows carry a ``note`` that the table prints under it.
+the magnitude of the turn rate ``|turn_rate_end|`` [deg/s] (a signed mean over trials would let
+left and right turners cancel).
+Heading over the whole trial (``heading_change``, unwrapped): the median of its magnitude [deg]
+and the fraction of trials that end within HEADING_STRAIGHT_DEG of their initial heading.
+A file of an older version, without the walking speed, reads the net speed in its place
+(:func:`mjx_legs.study.store.metric`); its rows carry a ``note`` that the table prints under it.
 Gait-formed time: Kaplan-Meier median of ``gait_time``
 (:func:`mjx_legs.analysis.stats.time_to_event`),
 a trial that never formed a gait (+inf) right-censored at the trial's length (:func:`horizon`);
@@ -34,11 +37,25 @@ import xarray as xr
 from mjx_legs.analysis import stats
 from mjx_legs.core.gaits import GAIT_CLASSES
 from mjx_legs.study import store
+from mjx_legs.study.presets import mean_converged_alpha  # noqa: F401  (the tables' statistic)
 
 # [m/s] a walking robot's walking speed (along its heading) over the last 3 s exceeds this:
 # 2 cm/s, about a tenth of the 6-legged robot's intact speed and well above the drift of a robot
 # that only treads in place.
 WALKING_MIN_SPEED = 0.02
+# [deg] a trial "keeps its heading" if it ends within this of its initial heading: an eighth of
+# a turn, far outside the few degrees a straight walker drifts, far inside a turn about.
+HEADING_STRAIGHT_DEG = 45.0
+
+
+def heading_change_deg(ds: xr.Dataset) -> np.ndarray:
+    """(trial,) [deg] the unwrapped heading change over each trial (> 0: left)."""
+    return np.degrees(np.asarray(ds.heading_change.values, float))
+
+
+def keeps_heading(ds: xr.Dataset) -> np.ndarray:
+    """(trial,) bool: the trial ends within HEADING_STRAIGHT_DEG of its initial heading."""
+    return np.abs(heading_change_deg(ds)) <= HEADING_STRAIGHT_DEG
 
 
 def walking(ds: xr.Dataset) -> xr.DataArray:
@@ -56,14 +73,6 @@ def horizon(ds: xr.Dataset) -> float:
         return math.inf
 
 
-def mean_converged_alpha(ds: xr.Dataset) -> float:
-    """Mean alpha over legs and trials at the end (alpha_end) of trials that did not fail."""
-    ok = ~ds.fell & ~ds.diverged
-    if not bool(ok.any()):
-        raise ValueError(f"no trial of {ds.attrs.get('study_name')} ran without failing")
-    return float(ds.alpha_end.where(ok).mean())
-
-
 def summarize(ds: xr.Dataset) -> list[dict]:
     """One row per group of a results Dataset (see the module docstring)."""
     n_legs = int(ds.attrs.get("n_legs", ds.sizes["leg"]))
@@ -73,7 +82,15 @@ def summarize(ds: xr.Dataset) -> list[dict]:
 
 
 # The motion columns of the summary and fidelity tables: row key -> the metric it reads.
-MOTION = {"walk_speed": "walk_speed_end", "net_speed": "speed_end", "turn_rate": "turn_rate_end"}
+MOTION = {"walk_speed": "walk_speed_end", "net_speed": "speed_end", "turn_abs": "turn_rate_end"}
+# ... of which these are read as magnitudes (left and right alike).
+MAGNITUDES = ("turn_abs",)
+
+
+def motion_values(ds: xr.Dataset, key: str) -> np.ndarray:
+    """(trial,) the values of the MOTION column ``key``: |turn rate| for the turning."""
+    x = np.asarray(store.metric(ds, MOTION[key]).values, float)
+    return np.abs(x) if key in MAGNITUDES else x
 
 
 def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
@@ -85,9 +102,11 @@ def _group_row(g: xr.Dataset, n_legs: int, h: float) -> dict:
         "trials": int(g.sizes["trial"]),
         "walking": float(walking(g).mean()),
     }
-    for key, name in MOTION.items():
-        mean, _, hi = stats.mean_ci(store.metric(g, name).values)
+    for key in MOTION:
+        mean, _, hi = stats.mean_ci(motion_values(g, key))
         row[key], row[f"{key}_ci"] = mean, hi - mean  # half-width of the t interval
+    row["heading_abs_median"] = float(np.median(np.abs(heading_change_deg(g))))
+    row["keeps_heading"] = float(keeps_heading(g).mean())
     row |= {
         "formed": gait.formed,
         "gait_time_median": gait.median,
@@ -134,7 +153,9 @@ def format_table(rows: list[dict]) -> str:
         "walking",
         "walking speed [m/s]",
         "net speed [m/s]",
-        "turn [deg/s]",
+        "|turn| [deg/s]",
+        "|heading| t50",
+        f"within {HEADING_STRAIGHT_DEG:.0f}°",
         "formed",
         "gait t50",
         "re-adapt t50",
@@ -150,7 +171,9 @@ def format_table(rows: list[dict]) -> str:
                 f"{r['walking']:.0%}",
                 _mean(r, "walk_speed", 3) + ("*" if "note" in r else ""),
                 _mean(r, "net_speed", 3),
-                _mean(r, "turn_rate", 1),
+                _mean(r, "turn_abs", 1).lstrip("+"),
+                f"{r['heading_abs_median']:.0f}°",
+                f"{r['keeps_heading']:.0%}",
                 f"{r['formed']:.0%}",
                 _time(r["gait_time_median"]),
                 _time(r["readapt_median"]) if "readapt_median" in r else "-",

@@ -36,7 +36,8 @@ class Body:
     e = the angle error over half the joint range; ``damp`` per joint TC, CTr, FTi).
     foot_timeconst: MuJoCo solref time constant [s] of foot contacts (0.02: MuJoCo's default,
     stiff; larger: softer). body_stiffness [N m/rad], body_damping [N m s/rad], body_range
-    [rad]: the passive inter-segment joints.
+    [rad]: the passive inter-segment joints (pitch and yaw); body_yaw_range [rad], if set, the
+    range of the yaw axis alone (None: body_range).
     """
 
     segment_mass: float = 3.0
@@ -59,6 +60,7 @@ class Body:
     body_stiffness: float = 30.0
     body_damping: float = 2.0
     body_range: float = 0.3
+    body_yaw_range: float | None = None
 
     def __post_init__(self):
         if self.servo not in SERVO_KINDS:
@@ -96,6 +98,11 @@ LAB_BODY = Body(
     body_damping=10.0,
     body_range=0.03,
 )
+
+# The turning ablation (REPORT.md §8): the default body with the inter-segment joints' yaw axis
+# held within +-0.001 rad (locked; a range of 0 would turn MuJoCo's limit off), pitch as before.
+YAW_LOCK_RANGE = 0.001
+LAB_YAW_LOCKED_BODY = dataclasses.replace(LAB_BODY, body_yaw_range=YAW_LOCK_RANGE)
 
 # Body ingredients: each is a group of LAB_BODY's fields that can replace AS_WRITTEN_BODY's.
 BODY_INGREDIENTS = {

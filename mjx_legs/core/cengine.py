@@ -72,12 +72,15 @@ def run_trials(
     params: TrialParams with a leading trial axis N on every leaf; keys: (N,) JAX keys (typed
     keys or raw uint32 key data). workers: processes (default: one per core, at most N);
     1 runs in this process. Returns a :class:`rollout.Record` of numpy arrays, (N, T, ...).
+    Variants of several segment layouts (kinematic trees) run one layout after the other.
     """
     params = jax.tree.map(np.asarray, params)
     keys = np.asarray(jax.random.key_data(keys) if _typed(keys) else keys)
     n = keys.shape[0]
-    workers = min(workers or host_cores(), n)
     rset = rb.robot_set(robot)
+    if len(rset.layouts()) > 1:
+        return _run_by_layout(rset, settings, params, keys, workers)
+    workers = min(workers or host_cores(), n)
     if workers <= 1:
         return _run_chunk(rset, settings, params, keys)
     parts = chunk_bounds(n, workers)
@@ -92,6 +95,38 @@ def run_trials(
         _POOLS.pop(workers, None)  # a worker died (killed, out of memory): start afresh next time
         raise
     return jax.tree.map(lambda *xs: np.concatenate(xs), *records)
+
+
+def _run_by_layout(
+    rset: rb.RobotSet, settings: ro.Settings, params, keys: np.ndarray, workers: int | None
+) -> ro.Record:
+    """:func:`run_trials` of a set whose members differ in segment layout: the trials of each
+    layout as one call on the members of that layout, the records put back in trial order."""
+    if settings.record_qpos:
+        raise ValueError(
+            "record_qpos: the joint positions of robots of different segment layouts "
+            f"({', '.join(r.label for r in rset.members)}) differ in size; run them apart"
+        )
+    body = np.asarray(params.body).astype(int)
+    parts = []
+    for index in rset.layouts().values():
+        rows = np.flatnonzero(np.isin(body, index))
+        if not rows.size:
+            continue
+        remap = np.zeros(len(rset.members), np.float32)
+        remap[list(index)] = np.arange(len(index))
+        sub = jax.tree.map(lambda x: x[rows], params)  # noqa: B023
+        sub = dataclasses.replace(sub, body=remap[body[rows]])
+        members = rb.RobotSet(tuple(rset.members[i] for i in index))
+        parts.append((rows, run_trials(members, settings, sub, keys[rows], workers)))
+
+    def gather(*xs):
+        out = np.zeros((len(body), *xs[0].shape[1:]), xs[0].dtype)
+        for (rows, _), x in zip(parts, xs, strict=True):
+            out[rows] = x
+        return out
+
+    return jax.tree.map(gather, *[r for _, r in parts])
 
 
 @functools.cache

@@ -39,7 +39,13 @@ the waves:
   wave runs from the hind legs to the front, "forward"). |lag| is fitted on a grid over [0, pi]
   (N_LAG_GRID points over [MIN_WAVE_LAG, pi - MIN_WAVE_LAG], no coarser over the edges), the
   contralateral offset c in closed form; a direction whose best |lag| is outside that band is
-  no wave (score -inf).
+  no wave (score -inf), and so is one that some ipsilateral neighbour pair does not step in: a
+  pair in phase, or one of the other sign away from pi (``_steps_along``; the wave runs along
+  each whole side).
+- side_waves_forward / side_waves_backward (>= 6): a metachronal wave on each side, fitted per
+  side (``side_waves``): each side's lag fitted on its own and in the band, no neighbour pair in
+  phase or running the other way, the sides' relation free; scored by the worse side. Read only
+  where no other class scores above MIN_GAIT_SCORE (FALLBACK_CLASSES).
 
 So 4 legs have in_phase and trot; 6 legs in_phase, bipod, tripod and the waves; 8 and 20 legs
 in_phase and the waves.
@@ -62,7 +68,15 @@ GAIT_CLASSES = (
     "tripod",
     "wave_forward",
     "wave_backward",
+    # Appended, so the ids of files written before them keep their meaning.
+    "side_waves_forward",
+    "side_waves_backward",
 )
+# The classes that are metachronal waves (docs/model.md §6): claim 2's gait on 8 and 20 legs.
+WAVE_CLASSES = ("wave_forward", "wave_backward", "side_waves_forward", "side_waves_backward")
+# Classes read only where no other class scores above the threshold: a side-waves pattern is
+# a weaker statement than a template of the whole body, which keeps its class.
+FALLBACK_CLASSES = ("side_waves_forward", "side_waves_backward")
 # A template score is the mean over active pairs of strength * cos(measured - template), in
 # [-1, 1]. 0.7 = every pair locked at the gait threshold (strength 0.9) and off by ~40 deg
 # (0.9 * cos 39 deg = 0.7); below it the pattern is "none".
@@ -70,7 +84,8 @@ MIN_GAIT_SCORE = 0.7
 # A wave's per-neighbour lag must lie in [MIN_WAVE_LAG, pi - MIN_WAVE_LAG] (or its negative):
 # near 0 it is an in-phase pattern, near pi its direction is undefined (tripod/trot-like). The
 # lag is fitted over all of [0, pi] per direction; a direction whose best lag falls outside the
-# band is no wave (its score is -inf).
+# band is no wave (its score is -inf), and so is a side with a neighbour pair within it of 0
+# (those two legs step together: the sequence breaks there).
 MIN_WAVE_LAG = np.pi / 8
 # Grid points per wave direction inside the band: step (3 pi / 4) / 255 ~ 0.5 deg, so even the
 # 20-leg robot's pairs 9 legs apart are off by < 2.5 deg from the best lag. The two edges [0,
@@ -103,6 +118,7 @@ class GaitClass(NamedTuple):
     wave_lag: (
         jax.Array
     )  # () [rad] fitted lag of the better wave (theta_behind - theta_front); NaN < 6 legs
+    side_lags: jax.Array  # (2,) [rad] per side (left, right): fitted neighbour lag; NaN < 6 legs
 
 
 def _side_and_segment(n_legs: int) -> tuple[np.ndarray, np.ndarray]:
@@ -110,6 +126,67 @@ def _side_and_segment(n_legs: int) -> tuple[np.ndarray, np.ndarray]:
     side = np.repeat([0, 1], k)  # 0 = left, 1 = right
     seg = np.tile(np.arange(k), 2)  # 0 = front-most pair
     return side, seg
+
+
+def neighbour_pairs(n_legs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ipsilateral neighbours (static): (front, behind) leg indices, each (2, k - 1), row 0 =
+    left, column n = segments n and n + 1 (k = n_legs / 2)."""
+    k = n_legs // 2
+    front = np.stack([np.arange(k - 1), k + np.arange(k - 1)])
+    return front, front + 1
+
+
+def _neighbour_lags(rel_angle, strength, n_legs, active):
+    """Per side (2, k - 1): lag_p = theta_behind - theta_front [rad], its strength, and
+    whether both legs are active."""
+    front, behind = neighbour_pairs(n_legs)
+    return -rel_angle[front, behind], strength[front, behind], active[front] & active[behind]
+
+
+def _steps_along(lag, ok, sign, min_wave_lag):
+    """(2,) bool per side: every active neighbour pair (lag, ok: (2, k - 1)) is a step in the
+    direction ``sign`` (+1 / -1, (2,) or ()): not in phase (|lag| >= min_wave_lag) and, where
+    its order is readable (|lag| <= pi - min_wave_lag), of that sign. A pair near pi alternates:
+    its order is not read."""
+    apart = jnp.abs(lag) >= min_wave_lag
+    readable = jnp.abs(lag) <= np.pi - min_wave_lag
+    agree = ~readable | (jnp.sign(lag) == jnp.reshape(sign, (-1, 1)))
+    return jnp.all(~ok | (apart & agree), axis=1)
+
+
+def side_waves(
+    rel_angle: jax.Array,
+    strength: jax.Array,
+    n_legs: int,
+    active: jax.Array,
+    min_wave_lag: float = MIN_WAVE_LAG,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """A metachronal wave on each side, fitted per side on its neighbour pairs (docs/model.md
+    §6, "Metachronal wave").
+
+    rel_angle, strength: (L, L) as in ``classify_gait``; active: (L,) bool (traced ok). A side's
+    neighbour pairs are the pairs of ``neighbour_pairs`` with both legs active; pair p has lag
+    ``lag_p = theta_behind - theta_front = -rel_angle[front, behind]`` and strength ``s_p``.
+
+    Returns (score (2,), lag (2,) [rad], direction (2,) int32), per side (left, right):
+      score = max over lag of mean_p s_p cos(lag_p - lag) = |mean_p s_p e^{i lag_p}|, in [0, 1];
+      lag = its arg (the side's fitted lag; NaN without a neighbour pair);
+      direction = the sign of ``lag`` where the side is a sequence of steps: ``|lag|`` in
+        [min_wave_lag, pi - min_wave_lag] and every pair a step in that direction
+        (``_steps_along``: none in phase, none whose order is readable of the other sign); 0
+        otherwise or without a pair. +1: each leg steps after the leg behind it, the wave runs
+        to the front.
+    """
+    lag, s, ok = _neighbour_lags(rel_angle, strength, n_legs, active)
+    n = jnp.sum(ok, axis=1)
+    mean = jnp.sum(jnp.where(ok, s * jnp.exp(1j * lag), 0.0), axis=1) / jnp.maximum(n, 1)
+    has = n > 0
+    fit = jnp.where(has, jnp.angle(mean), jnp.nan)
+    sign = jnp.sign(fit)
+    in_band = (jnp.abs(fit) >= min_wave_lag) & (jnp.abs(fit) <= np.pi - min_wave_lag)
+    steps = _steps_along(lag, ok, sign, min_wave_lag)
+    direction = jnp.where(has & in_band & steps, sign, 0)
+    return jnp.abs(mean), fit.astype(jnp.float32), direction.astype(jnp.int32)
 
 
 def gait_templates(n_legs: int) -> dict[str, np.ndarray]:
@@ -165,8 +242,17 @@ def classify_gait(
         best |lag| lies in [min_wave_lag, pi - min_wave_lag] (``n_lag_grid`` points there):
         direction is undefined near 0 and pi, so a pattern that fits best there (in phase or
         left-right alternating along each side, tripod/trot-like) is no wave, and that wave's
-        score is -inf. ``wave_lag`` is the better direction's best lag even then.
-    The best class wins if its score > ``min_score``, otherwise "none" (class 0).
+        score is -inf; so is a direction that some active neighbour pair does not step in
+        (``_steps_along``: a pair in phase, or one whose order is readable of the other sign).
+        ``wave_lag`` is the better direction's best lag even then.
+      - side_waves_forward / side_waves_backward (>= 6): both sides carry a wave of that
+        direction by ``side_waves`` (each its own lag, the sides' relation free); score = the
+        worse side's score. These FALLBACK_CLASSES win only where every other class scores
+        <= ``min_score``.
+    The best class wins if its score > ``min_score``, otherwise "none" (class 0). ``score`` is
+    the winning class's score, for "none" the best score of any class; ``side_lags`` (2,) [rad]
+    the two sides' fitted lags (``side_waves``; NaN for a side without an active neighbour pair
+    and below 6 legs).
     """
     side, seg = _side_and_segment(n_legs)
     pairs = upper_pairs(active)
@@ -182,6 +268,7 @@ def classify_gait(
     scores = {name: template_score(phi) for name, phi in templates.items()}
 
     wave_lag = jnp.array(jnp.nan, jnp.float32)
+    side_lags = jnp.full(2, jnp.nan, jnp.float32)
     if n_legs >= 6:
         band = np.linspace(min_wave_lag, np.pi - min_wave_lag, n_lag_grid)
         step = (np.pi - 2 * min_wave_lag) / max(n_lag_grid - 1, 1)
@@ -195,6 +282,11 @@ def classify_gait(
         same = jnp.asarray(side[:, None] == side[None, :])
         # pairs i < j on different sides have i left, j right: template = dseg * lag - c, and
         # max over c of Re(e^{ic} sum m e^{-i dseg lag}) is |sum m e^{-i dseg lag}|.
+        # a wave runs along each whole side: every active neighbour pair steps in its direction
+        ipsi_lag, _, ipsi_ok = _neighbour_lags(rel_angle, strength, n_legs, active)
+        side_score, side_lags, direction = side_waves(
+            rel_angle, strength, n_legs, active, min_wave_lag
+        )
         best, fit = {}, {}
         for name, sign in (("wave_forward", 1.0), ("wave_backward", -1.0)):
             rot = np.exp(-1j * dseg[None] * (sign * lags)[:, None, None])  # (grid, L, L)
@@ -205,21 +297,31 @@ def classify_gait(
             s = (ipsi + contra) / n_pairs
             k = jnp.argmax(s)
             fit[name] = s[k]
-            scores[name] = jnp.where(in_band[k], s[k], -jnp.inf)
+            along = jnp.all(_steps_along(ipsi_lag, ipsi_ok, sign, min_wave_lag))
+            scores[name] = jnp.where(in_band[k] & along, s[k], -jnp.inf)
             best[name] = sign * jnp.asarray(lags, jnp.float32)[k]
         wave_lag = jnp.where(
             fit["wave_forward"] >= fit["wave_backward"],
             best["wave_forward"],
             best["wave_backward"],
         )
+        # both sides must run the same way; the class scores its worse side
+        worse = jnp.min(side_score)
+        for name, sign in (("side_waves_forward", 1), ("side_waves_backward", -1)):
+            scores[name] = jnp.where(jnp.all(direction == sign), worse, -jnp.inf)
 
     vec = jnp.stack(
         [jnp.array(min_score, jnp.float32)]
         + [scores.get(name, neg_inf).astype(jnp.float32) for name in GAIT_CLASSES[1:]]
     )
+    # the whole-body templates first; the fallback classes only where none of them wins
+    fallback = jnp.asarray(np.isin(GAIT_CLASSES, FALLBACK_CLASSES))
+    first = jnp.argmax(jnp.where(fallback, -jnp.inf, vec))
+    class_id = jnp.where(first == 0, jnp.argmax(vec), first).astype(jnp.int32)
     return GaitClass(
-        class_id=jnp.argmax(vec).astype(jnp.int32),
-        score=jnp.max(vec[1:]),
+        class_id=class_id,
+        score=jnp.where(class_id == 0, jnp.max(vec[1:]), vec[class_id]),
         scores=vec,
         wave_lag=wave_lag,
+        side_lags=side_lags,
     )

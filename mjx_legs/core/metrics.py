@@ -53,6 +53,9 @@ MIN_AMP = 0.1
 MIN_SPREAD = np.pi / 4
 # Upright threshold: the robot fell if its up vector tilts more than 60 deg (up_z < cos 60 deg).
 FALL_UP_Z = 0.5
+# [s] between the samples of a trial's heading track (``heading_track``): fine enough to see
+# when a robot turns during the 30 s, coarse enough to store for every trial.
+HEADING_TRACK_S = 1.0
 # Steady-state averaging window: "converged alpha" = mean over the last 3 s before the
 # amputation and at the end (about 4 cycles). Speed, duty factor and phases use the same window.
 STEADY_S = 3.0
@@ -318,6 +321,24 @@ def turn_rate(yaw: jax.Array, t: jax.Array, t_start, t_end) -> jax.Array:
     return jnp.where(elapsed > 0, rate, jnp.nan)
 
 
+def unwrapped_heading(yaw: jax.Array) -> jax.Array:
+    """Heading relative to the first record, unwrapped: yaw (T,) [rad] -> (T,) [rad].
+
+    Each step between consecutive records is taken as the shorter way round (less than pi), so
+    a robot that turns a full circle reads 2 pi, not 0; > 0 to the left.
+    """
+    dyaw = jnp.angle(jnp.exp(1j * (yaw[1:] - yaw[:-1])))
+    return jnp.concatenate([jnp.zeros(1, yaw.dtype), jnp.cumsum(dyaw)])
+
+
+def heading_track_index(n_records: int, dt_rec: float, every_s: float = HEADING_TRACK_S):
+    """(K,) int: the records of a heading track, the first record and then the records nearest
+    to every ``every_s`` [s] after it (static: ``n_records`` records ``dt_rec`` [s] apart)."""
+    span = (n_records - 1) * dt_rec
+    k = np.arange(int(np.floor(span / every_s + 1e-9)) + 1)
+    return np.minimum(np.round(k * every_s / dt_rec).astype(np.int64), n_records - 1)
+
+
 def relative_phase_matrix(
     theta: jax.Array,
     t: jax.Array,
@@ -379,6 +400,7 @@ def trial_metrics(
     amputation_time,
     active_after: jax.Array,
     *,
+    cut_time=None,
     steady_s: float = STEADY_S,
     lock_cycles: float = LOCK_CYCLES,
     hold_s: float = HOLD_S,
@@ -392,6 +414,8 @@ def trial_metrics(
     amputation_time: () [s], traced ok; ``+inf`` or any time at or after the last record (e.g.
     the horizon) means no amputation;
     active_after: (L,) bool, legs still active after the amputation (ignored without one).
+    cut_time: () [s], traced ok: the trial's amputation time setting, also where it disables no
+    leg (default: amputation_time), for ``alpha_cut``.
 
     Keyword settings (static): steady_s [s] window length below; lock_cycles, hold_s, min_spread
     as in ``gait_formed_time``; fall_up_z as in ``fell``.
@@ -409,12 +433,18 @@ def trial_metrics(
       speed_pre, speed_end: () [m/s] net displacement along the heading at the first record,
         per second (``forward_speed``): a robot walking in circles has walk_speed > 0 and
         speed near 0.
-      heading_change: () [rad] yaw(last) - yaw(first), wrapped to (-pi, pi].
+      heading_change: () [rad] the heading's change from the first to the last record,
+        unwrapped (``unwrapped_heading``: a full circle is 2 pi; > 0 to the left).
+      heading_track: (K,) [rad] the unwrapped heading relative to the first record, at the first
+        record and every HEADING_TRACK_S after it (``heading_track_index``; K = 30 for 30 s).
       gait_time: () [s] ``gait_formed_time`` from the start with all legs, hold ending before the
         amputation; +inf if never.
       readapt_time: () [s] after the amputation, ``gait_formed_time(active_after, t_from =
         amputation) - amputation_time``; +inf if never, NaN without an amputation.
       alpha_pre, alpha_end: (L,) mean alpha over the windows (converged alpha).
+      alpha_cut: (L,) mean alpha over the n records before ``cut_time`` (the last n records if
+        it is at or after the last one): for an intact trial, alpha over the window that is
+        "pre" for the amputated trials of its group, so that they compare at the same times.
       duty_pre, duty_end: (L,) stance fraction over the windows.
       rel_phase_pre, rel_strength_pre, rel_phase_end, rel_strength_end: (L, L)
         (``relative_phase_matrix``; [rad] and [0, 1]).
@@ -443,6 +473,8 @@ def trial_metrics(
     pre = (pre_last - span, pre_last)
     end_first = t_last - span
     end = (jnp.where(amputated, jnp.maximum(end_first, t_amp), end_first), t_last)
+    t_cut = t_amp if cut_time is None else jnp.asarray(cut_time, t.dtype)
+    cut_last = jnp.where(t_cut < t_last - 0.5 * dt_rec, t_cut - dt_rec, t_last)
 
     rel_pre = relative_phase_matrix(theta, t, all_legs, *pre, valid=valid)
     rel_end = relative_phase_matrix(theta, t, active_end, *end, valid=valid)
@@ -458,6 +490,7 @@ def trial_metrics(
     readapt = jnp.where(amputated, regait - t_amp, jnp.nan)
 
     yaw = record["yaw"]
+    heading = unwrapped_heading(yaw)
     return {
         "walk_speed_pre": walking_speed(pos, yaw, t, *pre),
         "walk_speed_end": walking_speed(pos, yaw, t, *end),
@@ -465,11 +498,13 @@ def trial_metrics(
         "turn_rate_end": turn_rate(yaw, t, *end),
         "speed_pre": forward_speed(pos, yaw[0], t, *pre),
         "speed_end": forward_speed(pos, yaw[0], t, *end),
-        "heading_change": jnp.angle(jnp.exp(1j * (yaw[-1] - yaw[0]))),
+        "heading_change": heading[-1],
+        "heading_track": heading[heading_track_index(t.shape[0], dt_rec)],
         "gait_time": gait_time,
         "readapt_time": readapt,
         "alpha_pre": window_mean(record["alpha"], t, *pre),
         "alpha_end": window_mean(record["alpha"], t, *end),
+        "alpha_cut": window_mean(record["alpha"], t, cut_last - span, cut_last),
         "duty_pre": duty_factor(record["contact"], t, *pre),
         "duty_end": duty_factor(record["contact"], t, *end),
         "rel_phase_pre": rel_pre[0],
@@ -498,4 +533,6 @@ def rollout_metrics(record, times: np.ndarray, disabled: jax.Array, amputation_t
     fields = {k: getattr(record, k) for k in ("o", "contact", "pos", "yaw", "up_z", "alpha")}
     fields["t"] = jnp.asarray(times, jnp.float32)
     dt_rec = float(times[1] - times[0]) if len(times) > 1 else float(times[0])
-    return trial_metrics(fields, record.o.shape[1], dt_rec, t_amp, ~disabled)
+    return trial_metrics(
+        fields, record.o.shape[1], dt_rec, t_amp, ~disabled, cut_time=amputation_time
+    )

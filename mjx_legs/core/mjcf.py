@@ -32,12 +32,14 @@ from mjx_legs.core import models
 from mjx_legs.core.bodies import DEFAULT_BODY, LAB_CONTACT_STIFFNESS, Body
 from mjx_legs.core.robots import (
     COMMITTED_BODIES,
+    COMMITTED_LAYOUTS,
     JOINTS,
     MODELS_DIR,
     STUDY_ROBOTS,
     Robot,
     leg_names,
-    validate_leg_count,
+    model_path,
+    segment_pairs,
 )
 from mjx_legs.core.servo import hold
 
@@ -76,22 +78,12 @@ class Layout:
 
 
 def layout(n_legs: int, pairs_per_segment: int | None = None) -> Layout:
-    """The body layout of an ``n_legs`` robot.
-
-    One pair per segment (4, 6, 8 legs: 2, 3, 4 segments), except the 20-legged robot of the
-    study, which has 5 segments with 2 pairs each. Other large leg counts (>= 12 with an even
-    number of pairs) also use 2 pairs per segment so that the chain stays short.
+    """The body layout of an ``n_legs`` robot with ``pairs_per_segment`` pairs of legs per
+    segment (None: the default, :func:`mjx_legs.core.robots.segment_pairs`: one pair per segment
+    for 4, 6 and 8 legs, 5 segments with 2 pairs each for the study's 20-legged robot).
     """
-    validate_leg_count(n_legs)
-    pairs = n_legs // 2
-    if pairs_per_segment is None:
-        pairs_per_segment = 2 if (n_legs >= 12 and pairs % 2 == 0) else 1
-    if pairs_per_segment not in (1, 2) or pairs % pairs_per_segment:
-        raise ValueError(
-            f"pairs_per_segment={pairs_per_segment} does not divide the {pairs} leg pairs of a "
-            f"{n_legs}-legged robot; allowed: 1 or 2 (2 only for an even number of pairs)"
-        )
-    return Layout(n_legs, pairs // pairs_per_segment, pairs_per_segment)
+    pairs = segment_pairs(n_legs, pairs_per_segment)
+    return Layout(n_legs, n_legs // 2 // pairs, pairs)
 
 
 # --- MJCF text --------------------------------------------------------------------------------
@@ -158,12 +150,16 @@ def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int, body: Bo
         head = f'{i}<body name="seg{seg}" pos="0 0 0">\n{i}  <freejoint name="root"/>\n'
     else:
         dx = (parent - seg) * pitch  # > 0: this segment is in front of (+x of) its parent
+        yaw_range = ""
+        if body.body_yaw_range is not None:
+            yaw_range = f' range="{_f(-body.body_yaw_range, body.body_yaw_range)}"'
         # The joint sits in the gap, on the face toward the parent.
         jx = math.copysign(pitch / 2, -dx)
         head = (
             f'{i}<body name="seg{seg}" pos="{_f(dx, 0, 0)}">\n'
             f'{i}  <joint name="seg{seg}_pitch" class="body" pos="{_f(jx, 0, 0)}" axis="0 1 0"/>\n'
-            f'{i}  <joint name="seg{seg}_yaw" class="body" pos="{_f(jx, 0, 0)}" axis="0 0 1"/>\n'
+            f'{i}  <joint name="seg{seg}_yaw" class="body" pos="{_f(jx, 0, 0)}" axis="0 0 1"'
+            f"{yaw_range}/>\n"
         )
     if lay.pairs_per_segment == 1:
         xs = [0.0]
@@ -282,7 +278,8 @@ def generate_mjcf(
     n_legs: int, body: str | None = None, pairs_per_segment: int | None = None
 ) -> str:
     """The MJCF text of an ``n_legs`` robot with body variant ``body``
-    (:func:`mjx_legs.core.models.spec`; default DEFAULT_BODY), standing in its neutral
+    (:func:`mjx_legs.core.models.spec`; default DEFAULT_BODY) and ``pairs_per_segment`` pairs of
+    legs per segment (:func:`layout`; None: the default layout), standing in its neutral
     posture (keyframe "stand")."""
     body = body or DEFAULT_BODY
     lay = layout(n_legs, pairs_per_segment)
@@ -311,15 +308,17 @@ def generate_mjcf(
 
 
 def write_models(directory: pathlib.Path = MODELS_DIR) -> list[pathlib.Path]:
-    """Regenerate the committed models: the default body in ``directory``, others below it."""
+    """Regenerate the committed models (:func:`mjx_legs.core.robots.model_path`, with
+    ``directory`` for models/): every committed body on the study's robots, then the default
+    body's other committed layouts."""
+    which = [(n, body, None) for body in COMMITTED_BODIES for n in STUDY_ROBOTS]
+    which += [(n, DEFAULT_BODY, pairs) for n, pairs in COMMITTED_LAYOUTS]
     paths = []
-    for body in COMMITTED_BODIES:
-        sub = directory if body == DEFAULT_BODY else directory / body
-        sub.mkdir(parents=True, exist_ok=True)
-        for n in STUDY_ROBOTS:
-            p = sub / f"legs{n}.xml"
-            p.write_text(generate_mjcf(n, body))
-            paths.append(p)
+    for n, body, pairs in which:
+        p = directory / model_path(n, body, pairs).relative_to(MODELS_DIR)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(generate_mjcf(n, body, pairs))
+        paths.append(p)
     return paths
 
 

@@ -2,11 +2,13 @@
 the committed models it loads.
 
 Legs are ordered ``[L1, ..., Lk, R1, ..., Rk]`` with index 1 the front-most leg
-(:func:`leg_names`; :func:`parse_legs` reads names such as ``"L1,R3"``). :class:`Robot` is one
-model (MJCF text and body variant) with the names resolved to MuJoCo ids once on the host;
-:class:`RobotSet` is the body variants of one leg count that run in one compiled program.
-:func:`load_robot` / :func:`load_set` read the committed models of ``models/`` and generate
-the others (:mod:`mjx_legs.core.mjcf`; the bodies in :mod:`mjx_legs.core.bodies`).
+(:func:`leg_names`; :func:`parse_legs` reads names such as ``"L1,R3"``). A robot's segment
+layout is its pairs of legs per segment, 1 or 2 (:func:`segment_pairs`: the default, or a
+model's choice). :class:`Robot` is one model (MJCF text, body variant, layout) with the names
+resolved to MuJoCo ids once on the host; :class:`RobotSet` is the variants of one leg count
+that run side by side. :func:`load_robot` / :func:`load_set` read the committed models of
+``models/`` and generate the others (:mod:`mjx_legs.core.mjcf`; the bodies in
+:mod:`mjx_legs.core.bodies`).
 ``python -m mjx_legs.core.robots`` regenerates the committed models.
 """
 
@@ -28,6 +30,9 @@ JOINTS = ("TC", "CTr", "FTi")
 STUDY_ROBOTS = (4, 6, 8, 20)
 # Written to models/ (a test checks they match): the default there, the others below it.
 COMMITTED_BODIES = (DEFAULT_BODY, "as_written", "lab-body_joint")
+# (leg count, pairs per segment) of the default body written to models/ besides the default
+# layouts: the morphology ablation's 8 legs as 2 x 2 and 20 legs as 10 x 1 (docs/model.md §3.1).
+COMMITTED_LAYOUTS = ((8, 2), (20, 1))
 
 
 # --- Legs -------------------------------------------------------------------------------------
@@ -74,6 +79,28 @@ def parse_legs(spec: str | list[str] | tuple[str, ...], n_legs: int) -> tuple[in
     return tuple(sorted(index))
 
 
+def segment_pairs(n_legs: int, pairs_per_segment: int | None = None) -> int:
+    """The pairs of legs per segment of an ``n_legs`` robot: ``pairs_per_segment`` (1 or 2), or
+    if None the default layout: one pair per segment (4, 6, 8 legs), two for 20 legs as in the
+    study, and two for the other leg counts >= 12 with an even number of pairs (a shorter chain).
+
+    Raises ``ValueError`` naming the value for a layout that does not divide the leg pairs.
+    """
+    pairs = validate_leg_count(n_legs) // 2
+    if pairs_per_segment is None:
+        return 2 if (n_legs >= 12 and pairs % 2 == 0) else 1
+    if (
+        isinstance(pairs_per_segment, bool)
+        or pairs_per_segment not in models.LAYOUTS
+        or pairs % pairs_per_segment
+    ):
+        raise ValueError(
+            f"pairs_per_segment={pairs_per_segment!r} does not divide the {pairs} leg pairs of a "
+            f"{n_legs}-legged robot; allowed: 1 or 2 (2 only for an even number of pairs)"
+        )
+    return int(pairs_per_segment)
+
+
 # --- The robot --------------------------------------------------------------------------------
 
 
@@ -96,7 +123,8 @@ class Robot:
 
     Hashable and static: it may be closed over by jitted code. Arrays are numpy.
     body: the body variant's name (:func:`mjx_legs.core.models.spec`); spec: its numbers,
-    carried with the robot (to the C engine's worker processes too).
+    carried with the robot (to the C engine's worker processes too). The segment layout is in
+    the MJCF (:attr:`pairs_per_segment`, :attr:`n_segments`).
     """
 
     n_legs: int
@@ -173,6 +201,24 @@ class Robot:
             )
         )
 
+    @property
+    def pairs_per_segment(self) -> int:
+        """Pairs of legs per segment (1 or 2), read from the model."""
+        return self.n_legs // 2 // self.n_segments
+
+    @property
+    def variant(self) -> tuple[str, int]:
+        """(body, pairs_per_segment): what tells the members of a :class:`RobotSet` apart."""
+        return self.body, self.pairs_per_segment
+
+    @property
+    def label(self) -> str:
+        """The body's name, with the layout when it is not the default (for messages)."""
+        if self.pairs_per_segment == segment_pairs(self.n_legs):
+            return self.body
+        p = self.pairs_per_segment
+        return f"{self.body} ({self.n_segments} segments x {p} pair{'s' * (p > 1)})"
+
     @functools.cached_property
     def stand_qpos(self) -> np.ndarray:
         """(nq,) the neutral standing pose (keyframe "stand")."""
@@ -198,10 +244,11 @@ class Robot:
 
 @dataclasses.dataclass(frozen=True)
 class RobotSet:
-    """Body variants of one leg count that run side by side in one compiled program.
+    """Variants of one leg count (body and segment layout) that run side by side.
 
-    members: the variants, in the order a trial's body index refers to. All share one
-    kinematic structure (checked when the rollout stacks their models).
+    members: the variants, in the order a trial's body index refers to. One compiled MJX
+    program holds only members of one layout, i.e. one kinematic tree (:meth:`one_layout`);
+    the C engine runs any mix (:func:`mjx_legs.core.cengine.run_trials`).
     """
 
     members: tuple[Robot, ...]
@@ -209,8 +256,29 @@ class RobotSet:
     def __post_init__(self):
         if not self.members or len({r.n_legs for r in self.members}) != 1:
             raise ValueError("a RobotSet needs one or more robots of one leg count")
-        if len({r.body for r in self.members}) != len(self.members):
-            raise ValueError(f"body variants named twice in {self.bodies}")
+        if len({r.variant for r in self.members}) != len(self.members):
+            raise ValueError(f"variants named twice in {[r.label for r in self.members]}")
+
+    @property
+    def variants(self) -> tuple[tuple[str, int], ...]:
+        return tuple(r.variant for r in self.members)
+
+    def layouts(self) -> dict[int, tuple[int, ...]]:
+        """{pairs per segment: indices of the members with that layout}, in member order."""
+        out: dict[int, list[int]] = {}
+        for i, r in enumerate(self.members):
+            out.setdefault(r.pairs_per_segment, []).append(i)
+        return {p: tuple(ix) for p, ix in out.items()}
+
+    def one_layout(self, what: str = "one compiled program") -> None:
+        """Raise ``ValueError`` naming the members unless they all share one segment layout
+        (one kinematic tree), as ``what`` needs."""
+        if len(self.layouts()) > 1:
+            raise ValueError(
+                f"{what} holds robots of one segment layout only; the {self.n_legs}-legged "
+                f"variants {', '.join(r.label for r in self.members)} differ in theirs: run "
+                'them in separate studies, or on the C engine (engine = "c")'
+            )
 
     @property
     def n_legs(self) -> int:
@@ -246,36 +314,48 @@ def robot_set(robot: Robot | RobotSet) -> RobotSet:
 # --- Loading ----------------------------------------------------------------------------------
 
 
-def model_path(n_legs: int, body: str = DEFAULT_BODY) -> pathlib.Path:
-    """The committed model file of an ``n_legs`` robot with body variant ``body`` (which exists
-    for STUDY_ROBOTS and COMMITTED_BODIES)."""
+def model_path(
+    n_legs: int, body: str = DEFAULT_BODY, pairs_per_segment: int | None = None
+) -> pathlib.Path:
+    """The model file of an ``n_legs`` robot with body variant ``body`` and ``pairs_per_segment``
+    (None: the default layout): ``legs<n>.xml``, or ``legs<n>-pairs<p>.xml`` for another layout,
+    in ``models/`` for the default body and ``models/<body>/`` for the others. Committed for
+    STUDY_ROBOTS x COMMITTED_BODIES and COMMITTED_LAYOUTS."""
     sub = MODELS_DIR if body == DEFAULT_BODY else MODELS_DIR / body
-    return sub / f"legs{n_legs}.xml"
+    pairs = segment_pairs(n_legs, pairs_per_segment)
+    if pairs == segment_pairs(n_legs):
+        return sub / f"legs{n_legs}.xml"
+    return sub / f"legs{n_legs}-pairs{pairs}.xml"
 
 
-def load_robot(n_legs: int, body: str = DEFAULT_BODY) -> Robot:
-    """The committed model of an ``n_legs`` robot with body variant ``body`` (generated on the
-    fly for other leg counts and variants).
+def load_robot(
+    n_legs: int, body: str = DEFAULT_BODY, pairs_per_segment: int | None = None
+) -> Robot:
+    """The committed model of an ``n_legs`` robot with body variant ``body`` and
+    ``pairs_per_segment`` pairs of legs per segment (None: the default layout), generated on
+    the fly for other leg counts, variants and layouts.
 
-    Raises ``ValueError`` naming the value for a leg count that is odd or < 4, or an unknown
-    body variant.
+    Raises ``ValueError`` naming the value for a leg count that is odd or < 4, an unknown
+    body variant, or a layout that does not divide the leg pairs.
     """
     validate_leg_count(n_legs)
     spec = models.spec(body)
-    path = model_path(n_legs, body)
+    path = model_path(n_legs, body, pairs_per_segment)
     if path.exists():
         xml = path.read_text()
     else:
         # mjcf builds its models with this module's names and Robot: imported when needed.
         from mjx_legs.core import mjcf
 
-        xml = mjcf.generate_mjcf(n_legs, body)
+        xml = mjcf.generate_mjcf(n_legs, body, pairs_per_segment)
     return Robot(n_legs=n_legs, xml=xml, body=body, spec=spec)
 
 
-def load_set(n_legs: int, bodies: tuple[str, ...] | list[str]) -> RobotSet:
-    """The body variants ``bodies`` (in that order) of the ``n_legs`` robot as one set."""
-    return RobotSet(tuple(load_robot(n_legs, b) for b in bodies))
+def load_set(n_legs: int, variants) -> RobotSet:
+    """The variants ``variants`` (in that order) of the ``n_legs`` robot as one set: each a body
+    name (the default layout) or a (body, pairs_per_segment) pair."""
+    items = [(v, None) if isinstance(v, str) else tuple(v) for v in variants]
+    return RobotSet(tuple(load_robot(n_legs, b, p) for b, p in items))
 
 
 if __name__ == "__main__":

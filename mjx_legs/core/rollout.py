@@ -17,12 +17,19 @@ One controller tick (1/27 s):
 Body variants of one leg count (a :class:`mjx_legs.core.robots.RobotSet`) share one program: their
 MJX models are stacked along the fields that differ, and each trial picks its own
 (``TrialParams.body``).
+
+The physics step is MJX's JAX physics (``Settings.physics = "jax"``) or MuJoCo Warp through MJX
+(``"warp"``, :func:`make_warp_tick`): the same model, substeps and servo law, the rest of the
+loop the same JAX code in the same compiled program.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import importlib.util
 import math
+import threading
 from collections.abc import Callable
 
 import jax
@@ -62,6 +69,10 @@ class AmputationMode:
 # (exact in the limit h -> 0, stable only for h well below I / K).
 SERVO_SCHEMES = ("implicit", "explicit")
 
+# The physics step of the closed loop: MJX's JAX physics, or MuJoCo Warp run by MJX through
+# JAX's FFI (GPU kernels; needs the warp-lang package, the "warp" extra).
+PHYSICS = ("jax", "warp")
+
 JACOBIANS = {
     "auto": mujoco.mjtJacobian.mjJAC_AUTO,
     "dense": mujoco.mjtJacobian.mjJAC_DENSE,
@@ -85,6 +96,9 @@ class Settings:
       ``unroll``; 1 = a rolled loop). Changes speed and compile time, not the result.
     servo_scheme: how a velocity servo's gain is integrated, one of SERVO_SCHEMES (see there);
       position servos are the same under both.
+    physics: the physics step, one of PHYSICS: "jax" (MJX's JAX physics) or "warp" (MuJoCo
+      Warp through MJX, :func:`make_warp_tick`; needs warp-lang). The same equations; Warp's
+      kernels differ in round-off and sum contacts with atomics (not bit-reproducible on GPU).
     jacobian: "auto", "dense" or "sparse": MuJoCo's ``opt.jacobian``, which MJX reads as the
       mass-matrix layout (auto: sparse from nv >= 60, i.e. the 20-legged robot, else dense).
       Changes speed and round-off, not the equations. Default "dense": every robot here has
@@ -102,8 +116,11 @@ class Settings:
     unroll: int = 1
     jacobian: str = "dense"
     servo_scheme: str = "explicit"
+    physics: str = "jax"
 
     def __post_init__(self):
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {', '.join(PHYSICS)}, got {self.physics!r}")
         if self.servo_scheme not in SERVO_SCHEMES:
             raise ValueError(
                 f"servo_scheme must be one of {', '.join(SERVO_SCHEMES)}, got {self.servo_scheme!r}"
@@ -153,7 +170,8 @@ class TrialParams:
     sensing: the load signals' map (see :class:`mjx_legs.core.sensing.SensingParams`).
     body: index of the trial's body variant in the rollout's RobotSet (a whole number).
     noise_std: std of the Gaussian noise on each foot-load reading (the study: 0.1).
-    disabled: (L,) 1.0 for legs disabled at ``amputation_time`` [s], else 0.0.
+    disabled: (L,) 1.0 for legs disabled at ``amputation_time`` [s], else 0.0 (with no leg
+    disabled, ``amputation_time`` only sets the window of the metric ``alpha_cut``).
     amputation_mode: :class:`AmputationMode` (0 lift, 1 fix).
     friction: factor on every geom's sliding friction (1.0 = model's value).
     joint_jitter: std [rad] of a random offset added to each leg joint's initial angle.
@@ -374,8 +392,11 @@ class Loop:
 
 
 def make_loop(robot: Robot | RobotSet, settings: Settings) -> Loop:
-    """The controller side of ``robot``'s closed loop under ``settings`` (see :class:`Loop`)."""
-    members = rb.robot_set(robot).members
+    """The controller side of ``robot``'s closed loop under ``settings`` (see :class:`Loop`).
+    Raises ``ValueError`` naming the variants if they differ in segment layout."""
+    rset = rb.robot_set(robot)
+    rset.one_layout("one closed loop")
+    members = rset.members
     first = members[0]
     stack = lambda xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs])  # noqa: E731
     stand_qpos = stack([r.stand_qpos for r in members])  # (B, nq)
@@ -444,6 +465,178 @@ def make_loop(robot: Robot | RobotSet, settings: Settings) -> Loop:
     return Loop(np.asarray(first.joint_ranges), servos, init, control)
 
 
+# --- MuJoCo Warp physics ------------------------------------------------------------------------
+
+# MuJoCo Warp's per-trial overflow flags (mujoco_warp OverflowType) that mean lost contacts or
+# constraint rows: every flag but ITERATIONS (512) and LS_ITERATIONS (1024), which say that the
+# solver stopped at its iteration limit, as MJX's JAX physics does at the same limit unreported.
+WARP_SOLVER_LIMIT_FLAGS = 512 | 1024
+# MJX builds Warp's Model and Data on the host under warp.ScopedDevice("cpu"), which sets Warp's
+# process-wide default device: one at a time when programs are traced on several threads.
+_WARP_HOST = threading.Lock()
+
+
+def warp_installed() -> bool:
+    """Whether the warp-lang package (MuJoCo Warp's kernels) can be imported."""
+    return importlib.util.find_spec("warp") is not None
+
+
+def require_warp() -> None:
+    """Raise a RuntimeError saying how to install warp-lang, unless it is installed."""
+    if not warp_installed():
+        raise RuntimeError(
+            "physics='warp' needs the warp-lang package (MuJoCo Warp's kernels), which is not "
+            "installed: pip install 'mjx_legs[warp]' (warp-lang==1.18.0), or use physics='jax'"
+        )
+
+
+def warp_capacity(m: mujoco.MjModel) -> tuple[int, int]:
+    """(contacts, constraint rows) one trial of ``m`` can need at most: the sizes MJX's JAX
+    physics allocates (every contact of every collision pair, every constraint row), which
+    MuJoCo Warp's collision functions and constraints do not exceed."""
+    d = jax.eval_shape(lambda: mjx.make_data(m, impl="jax"))
+    return d._impl.contact.dist.shape[0], d._impl.efc_J.shape[0]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WarpState:
+    """One trial's physics between ticks under ``physics="warp"`` (see :func:`make_warp_tick`).
+
+    MuJoCo's state (qpos, qvel, act, ctrl, qacc_warmstart, time), what the loop reads after a
+    tick (sensordata, xpos, xmat: as in MJX's Data), and overflow: MuJoCo Warp's overflow flags
+    of every step so far, solver-limit flags left out (int32; 0: nothing lost).
+    """
+
+    qpos: jax.Array
+    qvel: jax.Array
+    act: jax.Array
+    ctrl: jax.Array
+    qacc_warmstart: jax.Array
+    time: jax.Array
+    sensordata: jax.Array
+    xpos: jax.Array
+    xmat: jax.Array
+    overflow: jax.Array
+
+    @classmethod
+    def initial(cls, m: mujoco.MjModel, qpos: jax.Array) -> WarpState:
+        z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
+        return cls(
+            qpos=qpos,
+            qvel=z(m.nv),
+            act=z(m.na),
+            ctrl=z(m.nu),
+            qacc_warmstart=z(m.nv),
+            time=z(),
+            sensordata=z(m.nsensordata),
+            xpos=z(m.nbody, 3),
+            xmat=z(m.nbody, 3, 3),
+            overflow=jnp.zeros((), jnp.int32),
+        )
+
+
+def _staged(x: np.ndarray) -> jax.Array:
+    """A host array as a value of the program being traced: a uniform one as a fill, so that
+    the program holds no constant of its size."""
+    flat = x.reshape(-1)
+    if flat.size and (flat == flat[0]).all():
+        return jnp.full(x.shape, flat[0], x.dtype)
+    return jnp.asarray(x)
+
+
+def make_warp_tick(m: mujoco.MjModel, physics: Callable) -> Callable:
+    """``tick(model, state, targets, servo) -> state``: one tick's ``physics`` on MuJoCo Warp.
+
+    m: the trials' MjModel (body variants share its sizes); physics(model, data, targets,
+    servo) -> data: the tick's substeps over ``mjx.step``; model: the trial's MJX-Warp model;
+    state: its :class:`WarpState`.
+
+    MJX-Warp's Data holds the contacts of all trials of a batch (Warp's "worlds") in one buffer
+    whose size ``naconmax`` is static, so a Data made before the batch size is known cannot hold
+    a batch's contacts. The tick is therefore a ``custom_vmap``: under ``vmap`` it learns the
+    batch size B and makes a Data of B trials with room for B times the most contacts one trial
+    can have and for its most constraint rows (:func:`warp_capacity`: no trial can run out),
+    writes the trials' state into it, runs the substeps (``mjx.step`` vmapped over the trials)
+    and returns the new states. Unbatched, it runs one trial. ``vmap`` of ``vmap`` is not
+    supported.
+    """
+    ncon, nefc = warp_capacity(m)
+    hosts: dict[int, object] = {}  # batch -> a Data of numpy arrays
+
+    def data_for(batch: int):
+        if batch not in hosts:
+            with _WARP_HOST, jax.ensure_compile_time_eval():
+                d = mjx.make_data(m, impl="warp", naconmax=batch * ncon, njmax=nefc)
+            hosts[batch] = jax.tree.map(np.asarray, d)
+        return jax.tree.map(_staged, hosts[batch])
+
+    def one(d0, model, state: WarpState, targets, servo) -> WarpState:
+        d = d0.replace(
+            qpos=state.qpos,
+            qvel=state.qvel,
+            act=state.act,
+            ctrl=state.ctrl,
+            qacc_warmstart=state.qacc_warmstart,
+            time=state.time,
+        )
+        d = physics(model, d, targets, servo)
+        lost = d._impl.overflow.astype(jnp.int32) & ~WARP_SOLVER_LIMIT_FLAGS
+        return WarpState(
+            qpos=d.qpos,
+            qvel=d.qvel,
+            act=d.act,
+            ctrl=d.ctrl,
+            qacc_warmstart=d.qacc_warmstart,
+            time=d.time,
+            sensordata=d.sensordata,
+            xpos=d.xpos,
+            xmat=d.xmat,
+            overflow=state.overflow | lost,
+        )
+
+    @jax.custom_batching.custom_vmap
+    def tick(model, state, targets, servo):
+        return one(data_for(1), model, state, targets, servo)
+
+    @tick.def_vmap
+    def _tick_batched(axis_size, in_batched, model, state, targets, servo):
+        axes = jax.tree.map(lambda b: 0 if b else None, tuple(in_batched))
+        d0 = data_for(axis_size)
+        out = jax.vmap(lambda *a: one(d0, *a), in_axes=axes)(model, state, targets, servo)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return tick
+
+
+def _raise_on_warp_overflow(overflow: np.ndarray) -> np.ndarray:
+    """Host side of :func:`check_warp_overflow`: raise naming the trials that lost contacts."""
+    flags = np.atleast_1d(np.asarray(overflow))
+    bad = np.flatnonzero(flags)
+    if bad.size:
+        from mujoco.mjx.third_party.mujoco_warp import OverflowType
+
+        names = sorted({f.name for i in bad for f in OverflowType if f and flags[i] & f})
+        raise RuntimeError(
+            f"MuJoCo Warp ran out of contact or constraint capacity ({', '.join(names)}) in "
+            f"trial(s) {bad[:20].tolist()} of this batch of {flags.size} (index in the batch): "
+            "their contacts or constraint rows were dropped, so their results are void"
+        )
+    return np.ones(np.shape(overflow), bool)
+
+
+def check_warp_overflow(overflow: jax.Array, record: Record) -> Record:
+    """``record``, after a host check that raises naming every trial of the batch whose Warp
+    physics overflowed (``overflow`` != 0): dropped contacts are an error, never a result."""
+    ok = jax.pure_callback(
+        _raise_on_warp_overflow,
+        jax.ShapeDtypeStruct(overflow.shape, jnp.bool_),
+        overflow,
+        vmap_method="expand_dims",
+    )
+    return dataclasses.replace(record, pos=jnp.where(ok, record.pos, jnp.nan))
+
+
 def make_rollout(
     robot: Robot | RobotSet, settings: Settings, device: jax.Device | None = None
 ) -> Callable[[TrialParams, jax.Array], Record]:
@@ -452,14 +645,31 @@ def make_rollout(
     ``robot`` is one robot or a :class:`RobotSet` of body variants (``params.body`` picks one).
     Pure and traceable: ``jax.jit(jax.vmap(rollout))`` runs a batch of trials. The MJX model
     the rollout closes over lives on ``device``, by default this process's first local device
-    (``jax.devices()[0]`` would be process 0's device under ``jax.distributed``).
+    (``jax.devices()[0]`` would be process 0's device under ``jax.distributed``). Raises
+    ``ValueError`` naming the variants if they differ in segment layout (kinematic tree).
     """
-    members = rb.robot_set(robot).members
+    rset = rb.robot_set(robot)
+    rset.one_layout()
+    members = rset.members
     first = members[0]
     device = device or jax.local_devices()[0]
-    pick_model = stack_models(
-        [mjx.put_model(physics_model(r, settings), device=device) for r in members]
-    )
+    warp = settings.physics == "warp"
+    if warp:
+        require_warp()
+    mj_models = [physics_model(r, settings) for r in members]
+    with _WARP_HOST if warp else contextlib.nullcontext():
+        models = [mjx.put_model(m, device=device, impl=settings.physics) for m in mj_models]
+    if warp:
+        # Warp's kernels print each overflow of each trial and step: only the capacity ones, not
+        # the solver's iteration limit, which the study's 3 iterations reach at most steps.
+        from mujoco.mjx.third_party.mujoco_warp import OverflowType
+
+        warn = int(OverflowType.ALL) & ~WARP_SOLVER_LIMIT_FLAGS
+        models = [
+            m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=warn)))
+            for m in models
+        ]
+    pick_model = stack_models(models)
     loop = make_loop(robot, settings)
     servos = jax.tree.map(jnp.asarray, loop.servos)
     touch_adr = jnp.asarray(first.touch_adr)
@@ -485,6 +695,8 @@ def make_rollout(
         data, _ = jax.lax.scan(substep, data, None, settings.substeps, unroll=settings.unroll)
         return data
 
+    step_tick = make_warp_tick(mj_models[0], physics) if warp else physics
+
     def rollout(params: TrialParams, key: jax.Array) -> Record:
         body = jnp.asarray(params.body, jnp.int32)
         # per-trial physics: the body variant, ground friction
@@ -495,11 +707,14 @@ def make_rollout(
         # here: the first mjx.step computes everything from qpos, qvel and ctrl, and a forward
         # pass in the loop's initial carry would compile a second physics.
         qpos, state, noise_key = loop.init(params, key)
-        data = mjx.make_data(model).replace(qpos=qpos)
+        if warp:
+            data = WarpState.initial(mj_models[0], qpos)
+        else:
+            data = mjx.make_data(model).replace(qpos=qpos)
 
         def tick(carry, k):
             data, state = carry
-            data = physics(model, data, state.targets, servo)
+            data = step_tick(model, data, state.targets, servo)
             state, frame = loop.control(params, noise_key, k, data.sensordata[touch_adr], state)
             xmat = data.xmat[root]
             frame = Record(
@@ -521,7 +736,7 @@ def make_rollout(
                 )
             return tick(carry, first + settings.record_every - 1)
 
-        _, record = jax.lax.scan(block, (data, state), jnp.arange(settings.n_records))
-        return record
+        (data, _), record = jax.lax.scan(block, (data, state), jnp.arange(settings.n_records))
+        return check_warp_overflow(data.overflow, record) if warp else record
 
     return rollout

@@ -41,8 +41,8 @@ import jax
 import mujoco
 import numpy as np
 
+from mjx_legs.core import cengine, robots
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.robots import Robot
 from mjx_legs.study import options, presets, provenance
@@ -508,7 +508,7 @@ def video(args) -> int:
             "one robot)"
         )
     table = tb.expand(study, study.robots[0])
-    robot = robots.load_robot(table.n_legs, table.bodies[0])
+    robot = robots.load_robot(table.n_legs, *table.variants[0])
     out = args.out or pathlib.Path("results/video") / f"legs{robot.n_legs}.mp4"
     # Every check before jax compiles anything: parameters, format and writer, GL backend.
     params = jax.tree.map(lambda x: x[0], table.params(np.array([0])))
@@ -522,10 +522,14 @@ def video(args) -> int:
         return 1
 
     settings = dataclasses.replace(study.settings(), record_qpos=True)
-    rollout = jax.jit(ro.make_rollout(robot, settings))
     key = provenance.trial_keys(study.seed, table.trial[:1])[0]  # = walk's trial 0
     t0 = time.perf_counter()
-    rec = jax.tree.map(np.asarray, jax.block_until_ready(rollout(params, key)))
+    if study.engine == "c":  # the same trial on MuJoCo's C engine, in this process
+        batch = jax.tree.map(lambda x: np.asarray(x)[None], params)
+        rec = jax.tree.map(lambda x: x[0], cengine.run_trials(robot, settings, batch, key[None], 1))
+    else:
+        rollout = jax.jit(ro.make_rollout(robot, settings))
+        rec = jax.tree.map(np.asarray, jax.block_until_ready(rollout(params, key)))
     t_sim = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -550,7 +554,7 @@ def video(args) -> int:
     dx, dy = rec.pos[-1, :2] - rec.pos[0, :2]
     print(
         f"{robot.n_legs}-legged robot, {study.seconds:g} s, mode {study.groups[0].mode}: "
-        "simulated in "
+        f"simulated on the {study.engine} engine in "
         f"{t_sim:.1f} s (with compile); root moved {dx:+.2f} m in x, {dy:+.2f} m in y\n"
         f"{len(frames)} frames at {args.fps} fps rendered with MUJOCO_GL={backend} and "
         f"written in {t_render:.1f} s"

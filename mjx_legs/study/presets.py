@@ -69,6 +69,17 @@ def trial_study_base(
     return override(Study(name=name, groups=(Group(name=name, trials=1),)), top, group)
 
 
+def mean_converged_alpha(ds) -> float:
+    """The baselines' fixed alpha from intact results (an ``xarray.Dataset`` of
+    :mod:`mjx_legs.study.store`): the mean alpha over legs and trials at the end (alpha_end) of
+    the trials that did not fail (fell or diverged). Part of the baselines study's definition,
+    hence here; the summary tables report the same statistic through this function."""
+    ok = ~ds.fell & ~ds.diverged
+    if not bool(ok.any()):
+        raise ValueError(f"no trial of {ds.attrs.get('study_name')} ran without failing")
+    return float(ds.alpha_end.where(ok).mean())
+
+
 def with_fixed_alpha(study: Study, alpha: Mapping[int, float]) -> Study:
     """``study`` with every "intact" alpha_fixed placeholder set per robot from ``alpha``."""
     groups = tuple(

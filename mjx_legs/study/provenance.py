@@ -120,6 +120,13 @@ def versions() -> dict[str, str]:
     }
 
 
+def physics_versions(settings) -> dict[str, str]:
+    """The version of MuJoCo Warp's kernels (warp-lang) where ``settings.physics`` is "warp"."""
+    if settings.physics != "warp":
+        return {}
+    return {"warp_version": importlib.metadata.version("warp-lang")}
+
+
 # --- Run keys and metadata --------------------------------------------------------------------
 
 
@@ -155,17 +162,20 @@ def run_key(
         # Without deterministic kernels GPU bits vary run to run: such a run never resumes.
         "nondeterministic_run": None if deterministic or d.platform == "cpu" else time.time_ns(),
         **versions(),
+        **physics_versions(studies[0].settings()),
     }
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def model_entries(studies: Sequence[Study], robot: robots.Robot | robots.RobotSet) -> dict:
-    """The numbers of the models a run uses: each body variant of ``robot`` and each sensing
-    map of the studies' groups (:mod:`mjx_legs.core.models`), as JSON-ready dicts."""
+    """The numbers of the models a run uses: each body variant of ``robot``, each member's
+    segment layout (body, pairs per segment) and each sensing map of the studies' groups
+    (:mod:`mjx_legs.core.models`), as JSON-ready dicts."""
     members = robots.robot_set(robot).members
     maps = sorted({models.resolve(g.model).sensing for s in studies for g in s.groups})
     return {
         "bodies": {r.body: dataclasses.asdict(r.spec) for r in members},
+        "layouts": [list(r.variant) for r in members],
         "sensing": {
             name: {k: float(v) for k, v in dataclasses.asdict(models.sensing_params(name)).items()}
             for name in maps
@@ -198,6 +208,7 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
         "study_name": study.name,
         "study_kind": study.kind,
         "engine": study.engine,
+        "physics": settings.physics,
         "servo_scheme": settings.servo_scheme,
         "substeps": settings.substeps,
         "n_legs": robot.n_legs,
@@ -205,6 +216,7 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
         "git_commit": git_commit(),
         "model_hash": robot.model_hash,
         **versions(),
+        **physics_versions(settings),
         # The C engine runs on the host's CPU whatever devices JAX has.
         "platform": "cpu" if study.engine == "c" else devices[0].platform,
         "device_kind": (

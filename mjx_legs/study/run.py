@@ -81,14 +81,13 @@ from collections.abc import Callable, Mapping, Sequence
 
 import jax
 import numpy as np
-import xarray as xr
 from tqdm import tqdm
 
 from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import compile as cp
 from mjx_legs.study import plan as pl
-from mjx_legs.study import provenance, store
+from mjx_legs.study import presets, provenance, store
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 from mjx_legs.study.presets import REFERENCE_TRIALS
@@ -290,7 +289,7 @@ class _Run:
 
     def _state(self, job: _Job):
         """(robot, plan, run key, results paths, chunk dir, chunks this process must run)."""
-        robot = robots.load_set(job.n_legs, job.table.bodies)
+        robot = robots.load_set(job.n_legs, job.table.variants)
         opts = dict(self.plan_options)
         if isinstance(opts["tile"], Mapping):
             opts["tile"] = opts["tile"].get(robot.n_legs)
@@ -435,19 +434,7 @@ def fixed_alpha_reference(
             groups=(st.Group(name="intact", trials=trials),),
         )
         paths = run_study(ref, out_dir, **run_opts)
-    return {n: mean_converged_alpha(store.load(p, lazy=False)) for n, p in paths.items()}
-
-
-def mean_converged_alpha(ds: xr.Dataset) -> float:
-    """The baselines' fixed alpha from intact results: the mean alpha over legs and trials at
-    the end (alpha_end) of the trials that did not fail (fell or diverged).
-
-    Part of the baselines study's definition, hence here; mjx_legs.analysis.summary reports
-    the same statistic under the same name."""
-    ok = ~ds.fell & ~ds.diverged
-    if not bool(ok.any()):
-        raise ValueError(f"no trial of {ds.attrs.get('study_name')} ran without failing")
-    return float(ds.alpha_end.where(ok).mean())
+    return {n: presets.mean_converged_alpha(store.load(p, lazy=False)) for n, p in paths.items()}
 
 
 def _intact_file(path: pathlib.Path, n_legs: int) -> pathlib.Path:

@@ -278,11 +278,11 @@ class Group:
     )  # fmt: skip
     model: str = param(
         models.DEFAULT_MODEL, kind="traced", unit="-", type=str, check=_model,
-        columns=("model", "body", "sensing"),
-        allowed="a model name, e.g. lab, as_written, lab-servo",
-        help="the robot's body and sensing (docs/model.md §7): lab, as_written, an entry of "
-        "mjx_legs.core.models, or lab / as_written with +ingredient / -ingredient terms; traced "
-        "as a body index and a sensing map",
+        columns=("model", "body", "sensing", "pairs_per_segment"),
+        allowed="a model name, e.g. lab, as_written, lab-servo, lab_pairs2",
+        help="the robot's body, sensing and segment layout (docs/model.md §7): lab, as_written, "
+        "an entry of mjx_legs.core.models, or lab / as_written with +ingredient / -ingredient "
+        "terms; traced as a body index and a sensing map",
     )  # fmt: skip
 
     @property
@@ -333,6 +333,11 @@ class Study:
         "mjx", kind="static", unit="-", choices=ENGINES,
         help="the physics engine: mjx (MuJoCo MJX in the compiled program, CPU or GPU) or c "
         "(MuJoCo's C engine on the host's cores, the controllers jitted on the host)",
+    )  # fmt: skip
+    physics: str = param(
+        _SETTINGS.physics, kind="static", unit="-", choices=ro.PHYSICS,
+        help="the mjx engine's physics step: jax (MJX's JAX physics) or warp (MuJoCo Warp's "
+        "kernels through MJX, GPU; needs warp-lang, the 'warp' extra)",
     )  # fmt: skip
     servo_scheme: str = param(
         _SETTINGS.servo_scheme, kind="static", unit="-", choices=ro.SERVO_SCHEMES,
@@ -551,6 +556,8 @@ def validate(study: Study, source: str = "<study>") -> Study:
     where = f"{source}: study"
     for name, _ in schema.fields(Study):
         check_value(where, Study, name, getattr(study, name))
+    if study.physics != "jax" and study.engine != "mjx":  # the C engine steps its own physics
+        fail(where, "physics", study.physics, f"'jax' with engine {study.engine!r}")
     if not isinstance(study.groups, tuple | list) or not study.groups:
         fail(where, "groups", study.groups, "a non-empty tuple of Group")
     for i, g in enumerate(study.groups):
@@ -626,6 +633,33 @@ def patterns_fit_robots(g: Group, study: Study, where: str) -> None:
                     raise StudyError(f"{where}.amputation = {p!r} on {n} legs: {e}") from None
 
 
+def layout_fits_robots(g: Group, study: Study, where: str) -> None:
+    layout = models.resolve(g.model).pairs_per_segment
+    for n in study.robots:
+        try:
+            robots.segment_pairs(n, layout)
+        except ValueError as e:
+            raise StudyError(f"{where}.model = {g.model!r} on {n} legs: {e}") from None
+
+
+def one_layout_per_program(g: Group, study: Study, where: str) -> None:
+    # Every group of a robot runs in one compiled MJX program, which holds one kinematic tree.
+    if study.engine != "mjx":
+        return
+    first = study.groups[0].model
+    for n in study.robots:
+        mine, theirs = (
+            robots.segment_pairs(n, models.resolve(m).pairs_per_segment) for m in (g.model, first)
+        )
+        if mine != theirs:
+            fail(
+                where, "model", g.model,
+                f"the segment layout of group[0]'s model {first!r} on {n} legs ({theirs} pair(s) "
+                f"per segment, not {mine}): one MJX program holds one layout; run the models in "
+                'separate studies, or on the C engine (engine = "c")',
+            )  # fmt: skip
+
+
 RULES = (
     unique_group_names,
     trials_given,
@@ -634,4 +668,6 @@ RULES = (
     amputation_before_end,
     max_amputated_half,
     patterns_fit_robots,
+    layout_fits_robots,
+    one_layout_per_program,
 )

@@ -20,7 +20,10 @@ Coordinates on ``trial``: every column of :class:`mjx_legs.study.table.TrialTabl
 Data variables: the per-trial metrics of :func:`mjx_legs.core.metrics.trial_metrics` on (trial,),
   (trial, leg) or (trial, leg, leg2), with their ``units`` (METRIC_UNITS): walk_speed_pre,
   walk_speed_end [m/s] (along the body's current heading), turn_rate_pre, turn_rate_end
-  [deg/s], speed_pre, speed_end [m/s] (net displacement along the initial heading), ...;
+  [deg/s], speed_pre, speed_end [m/s] (net displacement along the initial heading),
+  heading_change [rad] (unwrapped: a full circle is 2 pi), ...; heading_track [rad] on
+  (trial, heading_time), the unwrapped heading every second (``heading_time`` [s] after the
+  first record);
   time series of the saved trials on (series, time, ...):
   pos (xyz), yaw, up_z, o (leg, neuron), alpha, load, f_pred, error, expected, contact, active.
   ``series`` holds the global trial index of each saved trial (``ds.alpha.sel(series=12)``);
@@ -35,11 +38,12 @@ Chunk files ``<out>/<study>-legs<n>.chunks/chunk-00012-<key>.npz`` (numpy ``.npz
 ``key``. Written to a temporary name and moved into place with ``os.replace``, so a chunk file
 either exists complete or not at all.
 
-Files of an older version lack the metrics added since (STAND_INS: the walking speed and the
-turn rate): :func:`load` warns of them (:class:`OlderFileWarning`), analyses read metrics
-through :func:`metric`, which gives such a file's stand-in (the net speed along the initial
-heading for the walking speed, NaN for the turn rate), and :func:`older_version_note` says so
-in a table's notes.
+Files of an older version lack the metrics added since (STAND_INS: the walking speed, the
+turn rate and the heading track; without the heading track, a file's heading_change is wrapped
+to (-pi, pi], where a full circle reads as no turn): :func:`load` warns of them
+(:class:`OlderFileWarning`), analyses read metrics through :func:`metric`, which gives such a
+file's stand-in (the net speed along the initial heading for the walking speed, NaN for the
+turn rate and the heading track), and :func:`older_version_note` says so in a table's notes.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ import warnings
 import numpy as np
 import xarray as xr
 
+from mjx_legs.core import metrics
 from mjx_legs.core.gaits import GAIT_CLASSES
 
 CHUNK_DIGITS = 5  # chunk-00012: up to 100 000 chunks per study and robot
@@ -84,6 +89,7 @@ METRIC_UNITS = {
     "speed_pre": "m/s",
     "speed_end": "m/s",
     "heading_change": "rad",
+    "heading_track": "rad",
     "gait_time": "s",
     "readapt_time": "s",
     "rel_phase_pre": "rad",
@@ -98,7 +104,11 @@ STAND_INS = {
     "walk_speed_end": "speed_end",
     "turn_rate_pre": None,
     "turn_rate_end": None,
+    "heading_track": None,
 }
+# Per-trial metrics with a dimension of their own (the others are (trial,), (trial, leg) or
+# (trial, leg, leg2) by their rank).
+METRIC_DIMS = {"heading_track": ("trial", "heading_time")}
 
 
 # --- Chunk files ------------------------------------------------------------------------------
@@ -189,8 +199,11 @@ def build_dataset(
     for key, value in results.items():
         if key.startswith("m."):
             name = key[2:]
-            dims = ("trial", "leg", "leg2")[: value.ndim]
+            dims = METRIC_DIMS.get(name, ("trial", "leg", "leg2")[: value.ndim])
             data[name] = xr.Variable(dims, value, _metric_attrs(name))
+            if name == "heading_track":  # the track's nominal times after the first record
+                track = np.arange(value.shape[1]) * metrics.HEADING_TRACK_S
+                coords["heading_time"] = ("heading_time", track, {"units": "s"})
         elif key.startswith("s."):
             name = key[2:]
             dims = ("series", "time") + SERIES_DIMS[name]
@@ -235,14 +248,18 @@ def older_version_note(ds: xr.Dataset) -> str:
         return ""
 
     def names(metrics):  # walk_speed_pre, walk_speed_end -> walk_speed_*
-        return ", ".join(dict.fromkeys(f"{m.rsplit('_', 1)[0]}_*" for m in metrics))
+        windows = ("_pre", "_end")
+        short = (f"{m.rsplit('_', 1)[0]}_*" if m.endswith(windows) else m for m in metrics)
+        return ", ".join(dict.fromkeys(short))
 
     text = f"{ds.attrs.get('study_name', 'results')}: a results file of an older version"
     text += f", without {names(missing)}"
     if read := [STAND_INS[m] for m in missing if STAND_INS[m]]:
         text += f"; the walking speed reads {names(read)} (net speed along the initial heading)"
-    if nan := [m for m in missing if not STAND_INS[m]]:
+    if nan := [m for m in missing if not STAND_INS[m] and m != "heading_track"]:
         text += f"; {names(nan)}: not measured"
+    if "heading_track" in missing:
+        text += "; heading_change is wrapped to ±180° (a full circle reads as no turn)"
     return text
 
 

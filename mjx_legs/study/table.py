@@ -12,9 +12,9 @@ parameter of :class:`mjx_legs.study.spec.Study` or :class:`mjx_legs.study.spec.G
 (``columns`` of :func:`mjx_legs.study.schema.param`). A field's first column holds its value,
 broadcast to its trials, unless the expansion derives it (:func:`_derived`: rates after the
 learner mode, the friction draw, the amputation's ``disabled``/``pattern``/``n_amputated``, the
-model's ``body``/``sensing``). The program's inputs (:meth:`TrialTable.params`) are the columns
-named after fields of :class:`mjx_legs.core.rollout.TrialParams` and
-:class:`mjx_legs.core.controller.ControllerParams`.
+model's ``body``/``sensing``/``pairs_per_segment``). The program's inputs
+(:meth:`TrialTable.params`) are the columns named after fields of
+:class:`mjx_legs.core.rollout.TrialParams` and :class:`mjx_legs.core.controller.ControllerParams`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import models
+from mjx_legs.core import models, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.spec import (
@@ -81,10 +81,19 @@ class _Rows:
         return dataclasses.replace(self, **columns)
 
     @property
+    def variants(self) -> tuple[tuple[str, int], ...]:
+        """The (body, pairs_per_segment) variants of the table, in order of first appearance:
+        the program's RobotSet (:func:`mjx_legs.core.robots.load_set`), indexed by each row's
+        body index (:meth:`params`)."""
+        return tuple(dict.fromkeys(self._row_variants()))
+
+    @property
     def bodies(self) -> tuple[str, ...]:
-        """The body variants of the table, in order of first appearance: the program's
-        RobotSet (:func:`mjx_legs.core.robots.load_set`), indexed by each row's body."""
-        return tuple(dict.fromkeys(str(b) for b in self.body))
+        """The body of each of :attr:`variants`."""
+        return tuple(b for b, _ in self.variants)
+
+    def _row_variants(self) -> list[tuple[str, int]]:
+        return [(str(b), int(p)) for b, p in zip(self.body, self.pairs_per_segment, strict=True)]
 
     def params(self, index: np.ndarray | None = None) -> ro.TrialParams:
         """Traced parameters of the rows ``index`` (all rows if None): float32 leaves (n,).
@@ -94,7 +103,7 @@ class _Rows:
         which rows without a disabled leg get as +inf and 0 (lift), as the program always had
         them (its metrics read "no disabled leg" as no amputation either way).
         """
-        body_index = np.array([self.bodies.index(str(b)) for b in self.body])
+        body_index = np.array([self.variants.index(v) for v in self._row_variants()])
         if index is not None:
             body_index = body_index[index]
         t = self if index is None else self.take(index)
@@ -114,7 +123,9 @@ class _Rows:
             "sensing": jax.tree.map(
                 lambda *xs: f32(xs), *[models.sensing_params(str(name)) for name in t.sensing]
             ),
-            "amputation_time": f32(np.where(amputated, t.amputation_time, np.inf)),
+            # the group's setting also where no leg is disabled (an intact trial's alpha_cut
+            # window); without a disabled leg it changes nothing else
+            "amputation_time": f32(t.amputation_time),
             "amputation_mode": f32(np.where(amputated, mode, 0)),
         }
         return ro.TrialParams(
@@ -141,7 +152,9 @@ a_fast, b_slow, b_fast, alpha_fixed, learn after :func:`mjx_legs.core.controller
 noise_std, friction (the draw), joint_jitter [rad], yaw_jitter [rad], amputation_time [s]
 (float32); ``disabled`` (N, L) bool, the one encoding of an amputation (no leg: none), with its
 ``pattern`` ("L1,R3", "" for none) and ``n_amputated`` (int); ``body`` and ``sensing`` (str), the
-body variant and sensing map the model names (:func:`mjx_legs.core.models.resolve`).
+body variant and sensing map the model names (:func:`mjx_legs.core.models.resolve`), and
+``pairs_per_segment`` (int), its segment layout on this robot
+(:func:`mjx_legs.core.robots.segment_pairs`).
 """
 
 
@@ -194,7 +207,7 @@ def _expand_group(study: Study, g: Group, gi: int, n_legs: int) -> dict[str, np.
 def _derived(study, g: Group, n_legs: int, n: int, pats, rng) -> dict[str, np.ndarray]:
     """The columns the expansion computes: effective controller values (the learner mode),
     the friction draw, the amputation's disabled legs and what follows from them, and the
-    model's body and sensing."""
+    model's body, sensing and segment layout on this robot."""
     rates = {k: getattr(g, k) for k in RATE_FIELDS}
     cp = ctl.mode_params(g.mode, alpha_for(g, n_legs) or 0.0, **rates)
     disabled = np.zeros((n, n_legs), bool)
@@ -211,6 +224,7 @@ def _derived(study, g: Group, n_legs: int, n: int, pats, rng) -> dict[str, np.nd
         "n_amputated": disabled.sum(axis=1).astype(np.int64),
         "body": np.array([model.body] * n),
         "sensing": np.array([model.sensing] * n),
+        "pairs_per_segment": full(robots.segment_pairs(n_legs, model.pairs_per_segment), np.int64),
     }
 
 

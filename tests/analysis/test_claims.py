@@ -93,6 +93,9 @@ def test_missing_results_are_not_measured():
         (6, "tripod", "not reproduced"),
         (8, "wave_forward", "reproduced"),
         (8, "wave_backward", "reproduced"),
+        (8, "side_waves_forward", "reproduced"),
+        (20, "side_waves_backward", "reproduced"),
+        (20, "in_phase", "not reproduced"),
         (8, "none", "not reproduced"),
     ],
 )
@@ -130,7 +133,8 @@ def test_claim4_known_answers():
     rows = claims.evaluate({4: {"intact": intact, "amputation": up}})
     for p in "abcde":
         assert part(rows, 4, p)["verdict"] == "reproduced", p
-    assert part(rows, 4, "a")["value"] == pytest.approx(1 / 3, rel=1e-4)
+    # +1/3 on the remaining legs against about 0 on intact legs over the same windows
+    assert part(rows, 4, "a")["value"] == pytest.approx(1 / 3, abs=0.02)
     assert claims.verdicts(rows)[4] == "reproduced"
     down = fake_dataset(
         amputation_study(),
@@ -154,10 +158,31 @@ def test_claim4_only_remaining_legs_count():
         return np.where(t.disabled, 0.0, 0.05)
 
     ds = fake_dataset(amputation_study(), alpha_end=alpha_end, alpha_pre=np.full((40, 4), 0.03))
-    assert part(claims.evaluate({4: {"amputation": ds}}), 4, "a")["verdict"] == "reproduced"
+    intact = fake_dataset(intact_study())
+    rows = claims.evaluate({4: {"amputation": ds, "intact": intact}})
+    assert part(rows, 4, "a")["verdict"] == "reproduced"
     # without an intact study, "more slowly" pairs each trial with its walking speed before
     row = part(claims.evaluate({4: {"amputation": ds}}), 4, "e")
     assert "paired" in row["measure"] and row["verdict"] == "not reproduced"  # equal speeds
+
+
+def test_claim4a_compares_with_intact_legs_over_the_same_windows():
+    # alpha still converging: intact legs rise by a third between the amputated trials' windows
+    # too, so the remaining legs' third is no rise of their own
+    rising = dict(alpha_cut=np.full((40, 4), 0.03), alpha_end=np.full((40, 4), 0.04))
+    intact = fake_dataset(intact_study(), **rising)
+    up = fake_dataset(
+        amputation_study(), alpha_pre=np.full((40, 4), 0.03), alpha_end=np.full((40, 4), 0.04)
+    )
+    row = part(claims.evaluate({4: {"intact": intact, "amputation": up}}), 4, "a")
+    assert row["value"] == pytest.approx(0.0, abs=1e-6) and row["verdict"] == "not reproduced"
+    assert "intact legs +33.3%" in row["note"]
+    # without intact results at the same windows there is nothing to compare with
+    row = part(claims.evaluate({4: {"amputation": up}}), 4, "a")
+    assert row["verdict"] == "not measured" and "same windows" in row["note"]
+    older = intact.drop_vars("alpha_cut")
+    row = part(claims.evaluate({4: {"intact": older, "amputation": up}}), 4, "a")
+    assert row["verdict"] == "not measured" and "no alpha_cut" in row["note"]
 
 
 def test_claim4_reads_the_walking_speed_along_the_heading():
@@ -233,3 +258,23 @@ def test_markdown_table_lists_every_claim_and_part():
     assert "| 1a | 4 |" in md and "| 3b | 4 |" in md and "| 5c2 | 4 |" in md
     assert "**reproduced**" in md and "**not measured**" in md
     json.dumps(rows, default=str)  # the table serializes
+
+
+def test_update_measures_only_the_parts_named_again():
+    intact = fake_dataset(intact_study())
+    flat = fake_dataset(
+        amputation_study(), alpha_pre=np.full((40, 4), 0.03), alpha_end=np.full((40, 4), 0.03)
+    )
+    up = fake_dataset(
+        amputation_study(), alpha_pre=np.full((40, 4), 0.03), alpha_end=np.full((40, 4), 0.04)
+    )
+    before = claims.evaluate({4: {"intact": intact, "amputation": flat}})
+    after = claims.evaluate({4: {"intact": intact, "amputation": up}})
+    assert claims.aggregate([r for r in before if r["kind"] == "part"]) == before
+    rows = claims.update(before, after, [(4, "a")])
+    assert part(rows, 4, "a") == part(after, 4, "a") != part(before, 4, "a")
+    assert part(rows, 4, "b") == part(before, 4, "b")  # not named: kept as it was
+    assert [r["kind"] for r in rows] == [r["kind"] for r in before]  # same table layout
+    assert claims.verdicts(rows)[4] == claims.verdicts(after)[4]  # the aggregates follow
+    unmeasured = claims.evaluate({4: {"amputation": up}})  # no intact results: 4a not measured
+    assert part(claims.update(before, unmeasured, [(4, "a")]), 4, "a") == part(before, 4, "a")

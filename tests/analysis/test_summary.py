@@ -5,9 +5,8 @@ import pytest
 import xarray as xr
 
 from mjx_legs.analysis import summary
-from mjx_legs.study import run as runner
+from mjx_legs.study import presets, store
 from mjx_legs.study import spec as st
-from mjx_legs.study import store
 from mjx_legs.study import table as tb
 from tests.helpers import fake_results, small_study
 
@@ -45,15 +44,22 @@ def test_dataset_round_trip_and_summary(tmp_path):
     )
     assert rows[0]["walking"] == pytest.approx(walk[:3].mean())
     for key, name in summary.MOTION.items():  # means over the group's trials
-        assert rows[0][key] == pytest.approx(float(back[name][:3].mean()), rel=1e-5), key
+        x = back[name][:3].values
+        x = np.abs(x) if key in summary.MAGNITUDES else x  # |turn rate|: no cancelling
+        assert rows[0][key] == pytest.approx(float(x.mean()), rel=1e-5), key
         assert rows[0][f"{key}_ci"] > 0, key
+    # the unwrapped heading change: median magnitude [deg], fraction ending within 45 deg
+    turn = np.degrees(back.heading_change[:3].values)
+    assert rows[0]["heading_abs_median"] == pytest.approx(np.median(np.abs(turn)), rel=1e-5)
+    assert rows[0]["keeps_heading"] == pytest.approx(np.mean(np.abs(turn) <= 45.0))
     assert "readapt_median" in rows[1] and "readapt_median" not in rows[0]
     assert not any("note" in r for r in rows)
     table = summary.format_table(rows)
     header = table.splitlines()[0]
     assert "legs" in header and len(table.splitlines()) == 5
-    assert "walking speed [m/s]" in header and "net speed" in header and "turn [deg/s]" in header
-    assert f"{rows[0]['turn_rate']:+.1f} ± {rows[0]['turn_rate_ci']:.1f}" in table.splitlines()[2]
+    assert "walking speed [m/s]" in header and "net speed" in header and "|turn| [deg/s]" in header
+    assert "within 45°" in header
+    assert f"{rows[0]['turn_abs']:.1f} ± {rows[0]['turn_abs_ci']:.1f}" in table.splitlines()[2]
 
 
 def test_summary_of_an_older_file_reads_the_net_speed(tmp_path):
@@ -71,7 +77,7 @@ def test_summary_of_an_older_file_reads_the_net_speed(tmp_path):
     walk = summary.walking(ds).values
     np.testing.assert_array_equal(walk, ~ds.fell.values & (ds.speed_end.values > 0.02))
     assert rows[0]["walk_speed"] == rows[0]["net_speed"]
-    assert np.isnan(rows[0]["turn_rate"])
+    assert np.isnan(rows[0]["turn_abs"])
     assert all("reads speed_*" in r["note"] for r in rows)
     lines = summary.format_table(rows).splitlines()
     assert len(lines) == 6 and lines[-1].startswith("* small: a results file of an older")
@@ -88,4 +94,4 @@ def test_converged_alpha():
     )
     assert summary.mean_converged_alpha(ds) == pytest.approx(0.2)
     # The baselines' reference (study layer) is the same statistic as the summary's.
-    assert runner.mean_converged_alpha(ds) == summary.mean_converged_alpha(ds)
+    assert summary.mean_converged_alpha is presets.mean_converged_alpha  # one definition

@@ -11,6 +11,7 @@ import dataclasses
 import functools
 
 import jax
+import mujoco
 import numpy as np
 import pytest
 
@@ -116,3 +117,64 @@ def test_an_interrupted_c_engine_study_resumes_to_the_same_results(c_results, tm
     path = run_engine(tmp_path, study, on_chunk=lambda n, c: resumed.append(c))
     assert 0 not in resumed and resumed, "the finished chunk is reused, the others run"
     assert_same_results(store.load(path, lazy=False), c_results)
+
+
+def _legs_front_to_back(robot: robots.Robot, qpos: np.ndarray) -> None:
+    """Each side's coxae lie front (+x of the root segment) to back in leg order, L on +y."""
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    root = d.xmat[robot.root_body].reshape(3, 3)
+    local = lambda name: root.T @ (d.xpos[m.body(name).id] - d.xpos[robot.root_body])  # noqa: E731
+    k = robot.n_legs // 2
+    for side, sign in (("L", 1), ("R", -1)):
+        xy = np.array([local(f"{side}{i}_coxa")[:2] for i in range(1, k + 1)])
+        assert np.all(np.diff(xy[:, 0]) < 0), f"{robot.label}: {side} legs front to back"
+        assert np.all(sign * xy[:, 1] > 0), f"{robot.label}: {side} legs on their side"
+
+
+def test_models_of_two_layouts_run_together():
+    """The default 8-legged robot (4 x 1) and lab_pairs2 (2 x 2) in one call: each trial as
+    when its layout runs alone; the legs stay in order front to back after the short trial."""
+    n = 8
+    layouts = [models.resolve(m).pairs_per_segment for m in ("lab", "lab_pairs2")]
+    mixed = robots.load_set(n, [("lab", p) for p in layouts])
+    assert [r.n_segments for r in mixed.members] == [4, 2]
+    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
+    p = ro.default_params(mixed, joint_jitter=0.02, yaw_jitter=0.05)
+    params = jax.tree.map(lambda x: np.stack([x] * 3), p)
+    params = dataclasses.replace(params, body=np.array([1, 0, 1], np.float32))
+    keys = jax.vmap(jax.random.key)(np.arange(3))
+    together = cengine.run_trials(mixed, settings, params, keys, workers=1)
+    with pytest.raises(ValueError, match="joint positions"):
+        cengine.run_trials(mixed, dataclasses.replace(settings, record_qpos=True), params, keys)
+    record_qpos = dataclasses.replace(settings, record_qpos=True)
+    for b, robot in enumerate(mixed.members):
+        rows = np.flatnonzero(params.body == b)
+        one = jax.tree.map(lambda x, rows=rows: x[rows], params)
+        one = dataclasses.replace(one, body=np.zeros(len(rows), np.float32))
+        alone = cengine.run_trials(robot, record_qpos, one, keys[rows], workers=1)
+        for f in dataclasses.fields(alone):
+            if f.name != "qpos":
+                np.testing.assert_array_equal(
+                    getattr(alone, f.name), getattr(together, f.name)[rows], err_msg=f.name
+                )
+        assert np.all(alone.up_z > 0.99), f"{robot.label} stays upright"
+        _legs_front_to_back(robot, alone.qpos[0, -1])
+
+
+def test_ten_segments_of_one_pair_run_on_the_c_engine():
+    robot = robots.load_robot(20, "lab", models.resolve("lab_pairs1").pairs_per_segment)
+    assert (robot.n_segments, robot.pairs_per_segment) == (10, 1)
+    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit", record_qpos=True)
+    params = jax.tree.map(lambda x: x[None], ro.default_params(robot, joint_jitter=0.02))
+    record = cengine.run_trials(robot, settings, params, jax.random.key(0)[None], workers=1)
+    assert np.all(np.isfinite(record.pos)) and np.all(record.up_z > 0.99)
+    _legs_front_to_back(robot, record.qpos[0, -1])
+
+
+def test_one_mjx_program_refuses_two_layouts():
+    mixed = robots.load_set(8, ["lab", ("lab", 2)])
+    with pytest.raises(ValueError, match=r"one segment layout.*lab \(2 segments x 2 pairs\)"):
+        ro.make_rollout(mixed, ro.Settings(seconds=0.2))

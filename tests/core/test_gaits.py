@@ -44,6 +44,43 @@ def class_name(c: G.GaitClass) -> str:
     return G.GAIT_CLASSES[int(c.class_id)]
 
 
+def side_offsets(lags, start: float = 0.0) -> np.ndarray:
+    """Phases (k,) along one side, front to hind: lags (k - 1,) [rad] = theta_behind -
+    theta_front of each neighbour pair, the front leg at ``start``."""
+    return start + np.concatenate([[0.0], np.cumsum(lags)])
+
+
+def two_sides(left_lags, right_lags, contra: float = PI) -> np.ndarray:
+    """Phases [L1..Lk, R1..Rk] of a wave per side, R1 ``contra`` after L1 [rad]."""
+    return np.concatenate([side_offsets(left_lags), side_offsets(right_lags, contra)])
+
+
+def expected_side_lags(offsets) -> np.ndarray:
+    """(2,) each side's circular mean neighbour lag (theta_behind - theta_front) [rad]."""
+    k = len(offsets) // 2
+    sides = np.reshape(offsets, (2, k))
+    return np.angle(np.mean(np.exp(1j * np.diff(sides, axis=1)), axis=1))
+
+
+# The names of the classes before the side waves were appended: results files store ids.
+CLASSES_BEFORE_SIDE_WAVES = (
+    "none",
+    "in_phase",
+    "trot",
+    "bipod",
+    "tripod",
+    "wave_forward",
+    "wave_backward",
+)
+
+
+def test_class_ids_of_older_files_keep_their_names():
+    n = len(CLASSES_BEFORE_SIDE_WAVES)
+    assert G.GAIT_CLASSES[:n] == CLASSES_BEFORE_SIDE_WAVES
+    assert set(G.WAVE_CLASSES) <= set(G.GAIT_CLASSES)
+    assert set(G.FALLBACK_CLASSES) <= set(G.WAVE_CLASSES)
+
+
 # --- gait classification ----------------------------------------------------------------------
 
 
@@ -75,6 +112,42 @@ def test_classify_templates(offsets, expected):
     if expected.startswith("wave"):
         lag = np.angle(np.exp(1j * (offsets[1] - offsets[0])))
         assert abs(float(c.wave_lag) - lag) < 0.05
+
+
+def test_side_waves_noise_free():
+    # 8 legs: left lags 40, 60, 80 deg, right 130 deg each; exact matrix, strength 0.9
+    d = PI / 180
+    offsets = two_sides(np.array([40, 60, 80]) * d, np.full(3, 130 * d))
+    ang = np.angle(np.exp(1j * (offsets[:, None] - offsets[None, :])))
+    s = np.full((8, 8), 0.9)
+    score, lag, direction = G.side_waves(jnp.asarray(ang), jnp.asarray(s), 8, jnp.ones(8, bool))
+    np.testing.assert_allclose(np.degrees(lag), [60, 130], atol=1e-3)
+    # mean of cos(-20, 0, 20 deg) on the left
+    np.testing.assert_allclose(score, [0.9 * (1 + 2 * np.cos(20 * d)) / 3, 0.9], rtol=1e-5)
+    assert list(np.asarray(direction)) == [1, 1]
+    c = G.classify_gait(jnp.asarray(ang), jnp.asarray(s), 8, jnp.ones(8, bool))
+    assert class_name(c) == "side_waves_forward"
+    assert float(c.score) == pytest.approx(float(np.min(score)), rel=1e-6)
+    # a side without an active neighbour pair has no wave: L2 and L4 gone leave none on the left
+    active = jnp.asarray([1, 0, 1, 0, 1, 1, 1, 1], bool)
+    score, lag, direction = G.side_waves(jnp.asarray(ang), jnp.asarray(s), 8, active)
+    assert np.isnan(lag[0]) and int(direction[0]) == 0 and int(direction[1]) == 1
+    c = G.classify_gait(jnp.asarray(ang), jnp.asarray(s), 8, active)
+    assert not class_name(c).startswith("side_waves")
+
+
+def test_whole_body_templates_take_precedence_over_side_waves():
+    # one lag on both sides: both classes score above the threshold; the whole-body wave keeps
+    # its class
+    t = times(6.0)
+    offsets = wave_offsets(8, 1.0, PI)
+    theta = locked(t, offsets) + np.random.default_rng(3).normal(0, 0.3, (t.size, 8))
+    c = classify(theta, t)
+    scores = dict(zip(G.GAIT_CLASSES, np.asarray(c.scores), strict=True))
+    assert min(scores["side_waves_forward"], scores["wave_forward"]) > G.MIN_GAIT_SCORE
+    assert class_name(c) == "wave_forward"
+    assert float(c.score) == pytest.approx(scores["wave_forward"])
+    np.testing.assert_allclose(np.asarray(c.side_lags), 1.0, atol=0.05)
 
 
 def test_classify_drifting_phases_is_none():
@@ -155,7 +228,8 @@ def classify_synthetic(draws, offsets, active, noise, bias, spread):
 def run_synthetic(offsets, dead=(), noise=NOISE, bias=0.0, spread=0.0, seed=0):
     """N_SEEDS noisy trials of a pattern (legs in ``dead`` inactive).
 
-    Returns (angle, strength, class names (S,), wave_lag (S,), active (L,)) as numpy.
+    Returns (angle, strength, class names (S,), wave_lag (S,), active (L,), side_lags (S, 2))
+    as numpy.
     """
     offsets = np.asarray(offsets, np.float32)
     active = np.ones(offsets.size, bool)
@@ -169,7 +243,14 @@ def run_synthetic(offsets, dead=(), noise=NOISE, bias=0.0, spread=0.0, seed=0):
         spread,
     )
     names = np.asarray(G.GAIT_CLASSES)[np.asarray(c.class_id)]
-    return np.asarray(ang), np.asarray(s), names, np.asarray(c.wave_lag), active
+    return (
+        np.asarray(ang),
+        np.asarray(s),
+        names,
+        np.asarray(c.wave_lag),
+        active,
+        np.asarray(c.side_lags),
+    )
 
 
 def wrap(x):
@@ -198,6 +279,15 @@ def check_relative_phases(ang, strength, offsets, active, noise):
 def case(offsets, expected: str, id: str, dead=()):
     """A test_classify_noisy_patterns case; ``dead``: inactive (amputated) legs."""
     return pytest.param(offsets, expected, dead, id=id)
+
+
+def side_case(n_legs: int, left_deg, right_deg, contra_deg: float, expected: str, id: str, dead=()):
+    """Each side its own neighbour lags [deg] (a number: every pair; a sequence: per pair)."""
+    k = n_legs // 2
+    left, right = (
+        np.broadcast_to(np.asarray(x, float) * DEG, (k - 1,)) for x in (left_deg, right_deg)
+    )
+    return case(two_sides(left, right, contra_deg * DEG), expected, id, dead)
 
 
 def wave_case(n_legs: int, lag_deg: float, contra_deg: float, dead=(), id=None):
@@ -241,23 +331,81 @@ NOISY_CASES = [
     case(BIPOD_ABC, "bipod", "bipod-deadR2", (4,)),
     wave_case(8, 60, 180, (2,), "wave_forward8-deadL3"),
     wave_case(8, -60, 0, (3, 4), "wave_backward8-deadL4R1"),
+    # a wave on each side, not one wave of the body: each side its own lag, or a lag that
+    # changes along the body (docs/model.md §6, "Side waves")
+    side_case(8, -45, -100, 60, "side_waves_backward", "sides8-lag-45-100"),
+    side_case(8, 120, 60, 0, "side_waves_forward", "sides8-lag120-60"),
+    side_case(20, 60, 90, 180, "side_waves_forward", "sides20-lag60-90"),
+    side_case(20, -40, -80, 30, "side_waves_backward", "sides20-lag-40-80"),
+    side_case(
+        20,
+        np.linspace(30, 120, 9),
+        np.linspace(30, 120, 9),
+        180,
+        "side_waves_forward",
+        "sides20-ramp30-120",
+    ),
+    side_case(
+        20,
+        -np.linspace(120, 40, 9),
+        -np.linspace(40, 120, 9),
+        90,
+        "side_waves_backward",
+        "sides20-ramps-opposed",
+    ),
+    side_case(6, 30, 130, 45, "side_waves_forward", "sides6-lag30-130"),
+    side_case(20, 60, 100, 180, "side_waves_forward", "sides20-deadL5R9", (4, 18)),
+    # a pair within pi/8 of pi alternates: its order is not read, the side's lags still agree
+    side_case(
+        20, [-120, -170] * 4 + [-120], [-100] * 9, 90, "side_waves_backward", "sides20-near-pi"
+    ),
+    # not waves: they stay "none"
+    side_case(8, [-80, 180, 80], [-80, 180, 80], 180, "none", "reversal8"),
+    side_case(20, [60] * 4 + [-60] * 5, [60] * 9, 180, "none", "reversal20-left"),
+    side_case(8, [-70, -85, -95], [-10, -125, -95], 180, "none", "pair-in-phase8-R1R2"),
+    side_case(8, 60, -60, 180, "none", "sides8-opposite-directions"),
+    side_case(20, 60, -60, 180, "none", "sides20-opposite-directions"),
+    side_case(
+        20, [60] * 4 + [0] * 5, [60] * 4 + [0] * 5, 180, "none", "front-wave20-hind-in-phase"
+    ),
+    side_case(
+        20,
+        [-60] * 5 + [180] * 4,
+        [-60] * 5 + [180] * 4,
+        180,
+        "none",
+        "front-wave20-hind-alternating",
+    ),
+    side_case(8, [60, 60, 0], [60, 60, 0], 180, "none", "front-wave8-hind-pair-in-phase"),
+    side_case(20, 15, 15, 180, "none", "lag15-20"),  # every neighbour inside pi/8: no direction
+    side_case(8, 180, 180, 180, "none", "tripod-like8"),
+    side_case(20, 180, 180, 0, "none", "alternating20-contra0"),
+    case(wave_offsets(20, 0.0, PI), "none", "pace20"),
+    *[
+        case(np.random.default_rng(seed).uniform(0, 2 * PI, n), "none", f"random{n}-{seed}")
+        for n in (8, 20)
+        for seed in range(3)
+    ],
 ]
 
 
 @pytest.mark.parametrize("offsets, expected, dead", NOISY_CASES)
 def test_classify_noisy_patterns(offsets, expected, dead):
-    ang, s, names, wave_lag, active = run_synthetic(offsets, dead=dead)
+    ang, s, names, wave_lag, active, side_lags = run_synthetic(offsets, dead=dead)
     check_relative_phases(ang, s, offsets, active, NOISE)
     assert np.all(names == expected), tally(names)
     if expected.startswith("wave"):
         lag = wrap(offsets[1] - offsets[0])  # theta_behind - theta_front
         assert np.abs(wave_lag - lag).max() < 3 * DEG, np.degrees(wave_lag)
+    if expected.startswith("side_waves") and not dead:
+        err = wrap(side_lags - expected_side_lags(offsets))
+        assert np.abs(err).max() < 5 * DEG, np.degrees(side_lags)  # 2 pairs a side on 6 legs
 
 
 @pytest.mark.parametrize("n_legs", [4, 6, 8, 20])
 def test_classify_unlocked_legs_is_none(n_legs):
     # every leg at its own frequency (1.4 Hz + N(0, 0.5 Hz)): nothing locked
-    ang, s, names, _, _ = run_synthetic(np.zeros(n_legs), spread=0.5)
+    ang, s, names, *_ = run_synthetic(np.zeros(n_legs), spread=0.5)
     assert np.all(names == "none"), tally(names)
     assert np.median(s[:, ~np.eye(n_legs, dtype=bool)]) < 0.3
 
@@ -271,10 +419,15 @@ def test_classify_unlocked_legs_is_none(n_legs):
         pytest.param(np.zeros(6), "in_phase", id="in_phase6"),
         pytest.param(wave_offsets(8, PI / 3, PI), "wave_forward", id="wave_forward8"),
         pytest.param(wave_offsets(20, -PI / 3, 0.0), "wave_backward", id="wave_backward20"),
+        pytest.param(
+            two_sides(np.full(9, 1.0), np.full(9, 1.6)),
+            "side_waves_forward",
+            id="side_waves_forward20",
+        ),
     ],
 )
 def test_classify_noise_robustness(offsets, expected):
     # moderate noise: 0.4 rad per record (strength ~ 0.85) and a fixed 0.15 rad error per leg
-    _, _, names, _, _ = run_synthetic(offsets, noise=0.4, bias=0.15, seed=1)
+    _, _, names, *_ = run_synthetic(offsets, noise=0.4, bias=0.15, seed=1)
     assert np.mean(names == expected) >= 0.95, tally(names)
     assert np.all((names == expected) | (names == "none")), tally(names)  # never another class

@@ -237,6 +237,55 @@ def test_walking_speed_and_turn_rate_on_a_circle():
         np.testing.assert_allclose(turn, turn_rate_reference(yaw, t, i0, i1), rtol=1e-4)
 
 
+def test_heading_change_is_unwrapped_and_tracked_every_second():
+    # two and a half laps to the right, then straight on: the heading change is -5 pi (a
+    # wrapped difference would read pi, i.e. half a turn the other way); the heading track is
+    # the same unwrapped heading at the first record and every second after it
+    t = times(30.0)
+    w = -5 * PI / 20.0  # [rad/s] for the first 20 s
+    heading = 0.3 + w * np.minimum(t - t[0], 20.0)
+    _, yaw = track(t, heading, 0.2)
+    unwrapped = np.unwrap(yaw.astype(np.float64)) - yaw[0]  # the numpy reference
+    got = jax.jit(M.unwrapped_heading)(jnp.asarray(yaw))
+    np.testing.assert_allclose(got, unwrapped, atol=2e-5)
+    np.testing.assert_allclose(float(got[-1]), -5 * PI, rtol=1e-5)
+    idx = M.heading_track_index(t.size, DT)
+    assert idx.size == 30 and idx[0] == 0  # 0 .. 29 s after the first record, 30 s in all
+    np.testing.assert_allclose(t[idx] - t[0], np.arange(30), atol=DT / 2)
+    record = {
+        "t": jnp.asarray(t), "yaw": jnp.asarray(yaw), "pos": jnp.zeros((t.size, 3)),
+        "o": jnp.asarray(outputs(np.zeros((t.size, 4)) + OMEGA * t[:, None])),
+        "contact": jnp.zeros((t.size, 4), bool), "up_z": jnp.ones(t.size),
+        "alpha": jnp.zeros((t.size, 4)),
+    }  # fmt: skip
+    m = M.trial_metrics(record, 4, DT, jnp.inf, jnp.ones(4, bool))
+    np.testing.assert_allclose(float(m["heading_change"]), -5 * PI, rtol=1e-5)
+    np.testing.assert_allclose(m["heading_track"], unwrapped[idx], atol=2e-5)
+
+
+def test_alpha_cut_is_the_amputated_trials_pre_window_also_without_an_amputation():
+    # alpha rising linearly in time on every leg: alpha_cut is its mean over the 3 s before the
+    # trial's amputation time setting, the same window as an amputated trial's alpha_pre, even
+    # where no leg is disabled; at or past the last record it is the last 3 s
+    t = times(30.0)
+    n = t.size
+    record = {
+        "t": jnp.asarray(t), "yaw": jnp.zeros(n), "pos": jnp.zeros((n, 3)),
+        "o": jnp.asarray(outputs(np.zeros((n, 4)) + OMEGA * t[:, None])),
+        "contact": jnp.zeros((n, 4), bool), "up_z": jnp.ones(n),
+        "alpha": jnp.asarray(np.repeat(t[:, None], 4, 1)),
+    }  # fmt: skip
+    legs = jnp.ones(4, bool)
+    intact = M.trial_metrics(record, 4, DT, jnp.inf, legs, cut_time=15.0)
+    amputated = M.trial_metrics(record, 4, DT, 15.0, legs.at[0].set(False))
+    np.testing.assert_allclose(intact["alpha_cut"], amputated["alpha_pre"], rtol=1e-6)
+    before = (t < 15.0 - DT / 2) & (t > 12.0 - DT / 2)  # the 81 records before 15 s
+    np.testing.assert_allclose(intact["alpha_cut"], t[before].mean(), rtol=1e-5)
+    np.testing.assert_allclose(intact["alpha_pre"], intact["alpha_end"])  # no amputation: end
+    late = M.trial_metrics(record, 4, DT, jnp.inf, legs, cut_time=40.0)
+    np.testing.assert_allclose(late["alpha_cut"], late["alpha_end"], rtol=1e-6)
+
+
 def test_walking_speed_along_a_rotated_heading_ignores_sideways_drift():
     # straight along psi with a sideways drift; psi = pi puts the heading on the wrap, where
     # a small sway makes the recorded yaw jump between +pi and -pi every few records

@@ -40,6 +40,17 @@ def test_written_out_and_composed_names():
     assert models.DEFAULT_MODEL == bodies.DEFAULT_BODY == "lab"
 
 
+def test_layout_models():
+    for name, pairs in (("lab_pairs1", 1), ("lab_pairs2", 2)):
+        m = models.resolve(name)
+        assert (m.body, m.sensing, m.pairs_per_segment) == ("lab", "lab", pairs)
+    assert models.resolve("lab").pairs_per_segment is None  # the default layout
+    assert models.resolve("lab-servo").pairs_per_segment is None
+    with pytest.raises(ValueError, match="pairs_per_segment = 3.*None.*or one of 1, 2"):
+        models.register("test_pairs3", "lab", "lab", pairs_per_segment=3)
+    assert "test_pairs3" not in models.MODELS
+
+
 @pytest.mark.parametrize(
     "name, says",
     [

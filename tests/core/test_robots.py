@@ -19,10 +19,13 @@ def test_bad_leg_counts_are_refused(bad):
         robots.load_robot(bad)
 
 
-@pytest.mark.parametrize("body", robots.COMMITTED_BODIES)
-@pytest.mark.parametrize("n", STUDY_ROBOTS)
-def test_stands_stably_in_neutral_posture(n, body):
-    r = robots.load_robot(n, body)
+@pytest.mark.parametrize(
+    "n, body, pairs",
+    [(n, b, None) for b in robots.COMMITTED_BODIES for n in STUDY_ROBOTS]
+    + [(n, robots.DEFAULT_BODY, p) for n, p in robots.COMMITTED_LAYOUTS],
+)
+def test_stands_stably_in_neutral_posture(n, body, pairs):
+    r = robots.load_robot(n, body, pairs)
     m = r.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = r.stand_qpos

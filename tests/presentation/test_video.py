@@ -172,3 +172,18 @@ def test_no_gl_backend_says_what_to_install(monkeypatch):
         video.gl_backend()
     with pytest.raises(video.RenderError, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
         video.gl_backend()
+
+
+def test_video_on_the_c_engine(tmp_path, backend, capsys, monkeypatch):
+    """``video --engine c`` simulates its trial on MuJoCo's C engine: no MJX program."""
+    from mjx_legs.core import rollout as ro
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("make_rollout was called: --engine c must not compile MJX")
+
+    monkeypatch.setattr(ro, "make_rollout", refuse)
+    out = tmp_path / "legs4.gif"
+    argv = ["video", "--robots", "4", "--seconds", "0.5", "--engine", "c", "--fps", "10"]
+    assert cli.main([*argv, "--width", "64", "--height", "48", "--out", str(out)]) == 0
+    assert "simulated on the c engine" in capsys.readouterr().out
+    assert out.stat().st_size > 500

@@ -41,3 +41,13 @@ def test_run_key_changes_with_whatever_changes_results():
         provenance.run_key(s, robots.load_robot(6), plan, [FakeDevice()], "device"),
     ]
     assert key not in changed and len(set(changed)) == len(changed)
+
+
+def test_the_segment_layout_is_in_the_run_key():
+    from mjx_legs.core import robots
+
+    s, plan = small_study(), pl.Plan(9, 2, 1, 2)
+    one, two = robots.load_robot(8), robots.load_robot(8, "lab", 2)
+    assert provenance.model_entries([s], two)["layouts"] == [["lab", 2]]
+    keys = {provenance.run_key(s, r, plan, [FakeDevice()], "device") for r in (one, two)}
+    assert len(keys) == 2

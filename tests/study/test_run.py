@@ -55,7 +55,10 @@ def test_small_study_end_to_end(engine_reference):
         "time": 27,
         "xyz": 3,
         "neuron": 2,
+        "heading_time": 1,  # a 1-s trial: the heading track's first record only
     }
+    assert ds.heading_track.dims == ("trial", "heading_time")
+    np.testing.assert_array_equal(ds.heading_track.values[:, 0], 0.0)  # relative to the start
     assert ds.series.values.tolist() == [0, 3, 5]  # first trial of each group
     assert ds.group.values.tolist() == ["intact"] * 3 + ["amp"] * 2 + ["fixed"]
     assert ds.pattern.values[5] == "L1" and ds.disabled.values[5].tolist() == [1, 0, 0, 0]

@@ -48,6 +48,7 @@ SAMPLES = {
     "Study.seconds": ("5", 5.0),
     "Study.substeps": ("4", 4),
     "Study.engine": ("c", "c"),
+    "Study.physics": ("warp", "warp"),
     "Study.servo_scheme": ("implicit", "implicit"),
     "Study.record_every": ("2", 2),
     "Study.solver_iterations": ("2", 2),

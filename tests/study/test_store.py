@@ -49,10 +49,13 @@ def test_metric_units_and_the_stand_ins_of_an_older_file(tmp_path):
     assert store.lacking(back) == tuple(store.STAND_INS)
     note = store.older_version_note(back)
     assert note == (
-        "small: a results file of an older version, without walk_speed_*, turn_rate_*; the "
-        "walking speed reads speed_* (net speed along the initial heading); turn_rate_*: not "
-        "measured"
+        "small: a results file of an older version, without walk_speed_*, turn_rate_*, "
+        "heading_track; the walking speed reads speed_* (net speed along the initial heading); "
+        "turn_rate_*: not measured; heading_change is wrapped to ±180° (a full circle reads as "
+        "no turn)"
     )
+    assert ds.heading_track.dims == ("trial", "heading_time")
+    assert ds.heading_time.values.tolist() == list(range(11))  # one sample a second
     walk = store.metric(back, "walk_speed_end")
     np.testing.assert_array_equal(walk.values, back.speed_end.values)
     assert walk.name == "walk_speed_end" and walk.attrs["units"] == "m/s"

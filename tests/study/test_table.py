@@ -49,11 +49,13 @@ def test_expand_columns_modes_and_randomization():
     p = t.params(np.array([0, 8]))
     assert p.disabled.shape == (2, 4) and p.controller.learn.tolist() == [1.0, 0.0]
     assert p.amputation_mode.tolist() == [0.0, 1.0]
-    # the program gets "no amputation" as it always had: +inf and mode 0 (derived here only)
-    assert p.amputation_time.tolist() == [np.inf, 1.0]
+    # "no amputation" is no disabled leg; the trial keeps its group's amputation time (the
+    # window of its alpha_cut) and mode 0
+    assert p.amputation_time.tolist() == [st.DEFAULT_AMPUTATION_TIME, 1.0]
+    assert not p.disabled[0].any()
     fix_intact = dataclasses.replace(s.groups[0], amputation_mode="fix", amputation_time=0.5)
     q = tb.expand(dataclasses.replace(s, groups=(fix_intact,)), 4).params()
-    assert np.all(np.isinf(q.amputation_time)) and np.all(q.amputation_mode == 0)
+    assert np.all(q.amputation_time == 0.5) and np.all(q.amputation_mode == 0)
 
 
 @pytest.mark.parametrize(
@@ -114,3 +116,35 @@ def test_model_names_expand_to_body_and_sensing():
         st.validate(
             dataclasses.replace(s, groups=(st.Group(name="x", trials=1, model="lab-wheels"),))
         )
+
+
+def test_a_models_layout_is_a_column_and_a_variant():
+    """lab_pairs2 and lab_pairs1 on 8 and 20 legs: the rows carry their layout on that robot,
+    the variants (body, layout) index the RobotSet; the C engine runs them in one study."""
+    s = st.Study(
+        name="m",
+        robots=(8, 20),
+        engine="c",
+        groups=(
+            st.Group(name="a", trials=1, model="lab_pairs2"),
+            st.Group(name="b", trials=1, model="lab_pairs1"),
+            st.Group(name="c", trials=1),
+        ),
+    )
+    t8, t20 = (tb.expand(st.validate(s), n) for n in (8, 20))
+    assert t8.pairs_per_segment.tolist() == [2, 1, 1] and t20.pairs_per_segment.tolist() == [
+        2,
+        1,
+        2,
+    ]
+    assert t8.variants == t20.variants == (("lab", 2), ("lab", 1))
+    np.testing.assert_array_equal(t8.params().body, [0, 1, 1])
+    np.testing.assert_array_equal(t20.params().body, [0, 1, 0])
+    # One MJX program holds one layout: refused before anything compiles, naming both models.
+    with pytest.raises(st.StudyError, match=r"group\[1\].model = 'lab_pairs1'.*'lab_pairs2' on 8"):
+        st.validate(dataclasses.replace(s, engine="mjx"))
+    # ... unless the layouts agree on every robot of the study (lab is 4 x 1 on 8 legs).
+    same = dataclasses.replace(s, engine="mjx", robots=(8,), groups=s.groups[1:])
+    assert tb.expand(st.validate(same), 8).variants == (("lab", 1),)
+    with pytest.raises(st.StudyError, match="'lab_pairs2' on 6 legs.*3 leg pairs"):
+        st.validate(dataclasses.replace(s, robots=(6,)))
