@@ -124,6 +124,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--no-check", action="store_true", help="skip the C/MJX agreement check")
     ap.add_argument(
+        "--check-physics",
+        default="jax",
+        help="MJX physics checked against the C engine, e.g. jax,warp (Settings.physics)",
+    )
+    ap.add_argument(
         "--budget-s",
         type=float,
         help="after this wall s, skip MJX rows whose program is not compiled yet (a compiled "
@@ -265,6 +270,12 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     def job(n_legs, batch, v: Variant = BASE):
         return (n_legs, v.apply(settings), batch, v.precision, base_opts + v.options, v.stage)
 
+    check_physics = [] if args.no_check or not args.c_engine else args.check_physics.split(",")
+
+    def check_job(n_legs, physics):  # the batch-1 program of c_engine.agreement
+        return (n_legs, dataclasses.replace(settings, physics=physics), 1, None, base_opts,
+                BASE.stage)  # fmt: skip
+
     lock = threading.Lock()  # compile threads and the main thread both write the files
 
     def save():
@@ -276,8 +287,8 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         labels = {job(n, b): ("base", n, b) for n in robots for b in plan[n]}
         for v in variants:
             labels |= {job(n, vplan[n], v): (v.name, n, vplan[n]) for n in robots if n in vplan}
-        if args.c_engine and not args.no_check:
-            labels |= {job(n, 1): ("base", n, 1) for n in robots}
+        for ph in check_physics:
+            labels |= {check_job(n, ph): (f"check-{ph}", n, 1) for n in robots}
         labels |= {fit_job(n, b): ("fit", n, b) for n, b in fits.items()}
         result["compiled"] = []
 
@@ -343,12 +354,13 @@ def run_benchmark(args: argparse.Namespace) -> dict:
             result["c"].append(row)
             tables.print_row(row)
         result["ratio"].append(c_engine.ratio_row(n_legs, result))
-        if args.no_check:
-            pass
-        elif over_budget() and job(n_legs, 1) not in harness.compiled_keys():
-            print(f"  agreement {n_legs} legs: skipped (budget; batch 1 not compiled)")
-        else:
-            for row in c_engine.agreement(n_legs, settings, options=base_opts):
+        for ph in check_physics:
+            if over_budget() and check_job(n_legs, ph) not in harness.compiled_keys():
+                print(f"  agreement {n_legs} legs {ph}: skipped (budget; batch 1 not compiled)")
+                continue
+            s = dataclasses.replace(settings, physics=ph)
+            for row in c_engine.agreement(n_legs, s, options=base_opts):
+                row["physics"] = ph
                 result["agreement"].append(row)
                 tables.print_agreement(row)
         save()

@@ -144,7 +144,7 @@ def first_disagreement(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
 
 def ratio_row(n_legs: int, result: dict) -> dict:
     """The C engine on its most workers (and on 1) over MJX at this robot's best batch, the
-    base row of the most steps/s."""
+    base row of the most steps/s; and the fastest MJX row of any variant over the C engine."""
     ok = [
         r
         for r in result["mjx"]
@@ -163,5 +163,14 @@ def ratio_row(n_legs: int, result: dict) -> dict:
             c_steps_per_s=most["steps_per_s"],
             c_over_mjx=most["steps_per_s"] / best["steps_per_s"],
             c_1_over_mjx=one["steps_per_s"] / best["steps_per_s"],
+        )
+    variants = [r for r in result["mjx"] if r["legs"] == n_legs and r["status"] == "ok"]
+    if variants and rows:  # the fastest program of any variant (e.g. physics=warp)
+        fastest = max(variants, key=lambda r: r["steps_per_s"])
+        row.update(
+            fastest_variant=fastest.get("variant", "base"),
+            fastest_batch=fastest["batch"],
+            fastest_steps_per_s=fastest["steps_per_s"],
+            fastest_over_c=fastest["steps_per_s"] / most["steps_per_s"],
         )
     return row

@@ -104,7 +104,7 @@ def print_row(r: dict) -> None:
 def print_agreement(r: dict) -> None:
     devs = ", ".join(f"{n} {r[f'{n}_dev']:.1e}" for n in COMPARED)
     print(
-        f"  agreement {r['legs']} legs {r['mode']}: max |mjx - c| over {r['ticks']} ticks: "
+        f"  agreement {r['legs']} legs {r.get('physics', 'jax')} {r['mode']}: max |mjx - c| over {r['ticks']} ticks: "
         f"{devs}; within tolerance for {r['agree_ticks']}/{r['horizon_ticks']} ticks"
     )
 
@@ -152,9 +152,14 @@ RATIO_COLUMNS = (
     ("c steps/s", "c_steps_per_s", ".3g"),
     ("c/mjx", "c_over_mjx", ".2f"),
     ("c 1 worker/mjx", "c_1_over_mjx", ".2f"),
+    ("fastest variant", "fastest_variant", "s"),
+    ("its batch", "fastest_batch", "d"),
+    ("its steps/s", "fastest_steps_per_s", ".3g"),
+    ("it/c", "fastest_over_c", ".2f"),
 )
 AGREEMENT_COLUMNS = (
-    (("legs", "legs", "d"), ("mode", "mode", "s"), ("ticks", "ticks", "d"))
+    (("legs", "legs", "d"), ("physics", "physics", "s"), ("mode", "mode", "s"))
+    + (("ticks", "ticks", "d"),)
     + tuple((n, f"{n}_dev", ".1e") for n in COMPARED)
     + (("agree ticks", "agree_ticks", "d"), ("of", "horizon_ticks", "d"))
 )
