@@ -25,7 +25,7 @@ from mjx_legs.analysis import summary
 from mjx_legs.core import cengine, gaits, robots
 from mjx_legs.presentation import plots, report, video
 from mjx_legs.study import compile as cp
-from mjx_legs.study import options, presets
+from mjx_legs.study import options, presets, schema
 from mjx_legs.study import plan as pl
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
@@ -210,7 +210,7 @@ def run_sweep(
                 + ", ".join(f"{n} legs {a:.4f}" for n, a in alpha.items())
             )
         paths = runner.run_study(study, args.out, **opts)
-    except (st.StudyError, FileNotFoundError) as e:
+    except (schema.StudyError, FileNotFoundError) as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
     if jax.process_index() == 0:
         print(summary.format_table(summary.summarize_files(paths)))

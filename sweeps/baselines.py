@@ -1,4 +1,4 @@
-"""The baselines study of docs/model.md §5 (see mjx_legs/study/spec.py for the study format).
+"""The baselines study of docs/model.md §5 (study format: mjx_legs/study/studyfile.py).
 
     python sweeps/baselines.py --preset quick --out results/quick        # CPU, a few minutes
     python sweeps/baselines.py --preset paper --out results/paper        # model.md §5 sizes (GPU)

@@ -26,7 +26,7 @@ if __package__ in (None, ""):  # run as a script: python sweeps/engines.py
 
 from mjx_legs.analysis import engines as en
 from mjx_legs.core import robots
-from mjx_legs.study import presets, store
+from mjx_legs.study import presets, store, validation
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
 
@@ -68,7 +68,7 @@ def study(engine: str, args: argparse.Namespace) -> st.Study:
     """The intact study both engines run: the paper preset with ``--trials`` and ``--robots``."""
     s = presets.preset("paper", "intact", robots=tuple(args.robots), seconds=args.seconds,
                        engine=engine)  # fmt: skip
-    return st.validate(st.override(s, group=dict(trials=args.trials)), "command line")
+    return validation.validate(st.override(s, group=dict(trials=args.trials)), "command line")
 
 
 def results(engine: str, args: argparse.Namespace) -> dict[int, pathlib.Path]:

@@ -26,7 +26,7 @@ if __package__ in (None, ""):  # run as a script: python sweeps/fidelity.py
 from mjx_legs.analysis import fidelity as table
 from mjx_legs.presentation import fidelity as figures
 from mjx_legs.study import compile as cp
-from mjx_legs.study import fidelity, options, store
+from mjx_legs.study import fidelity, options, schema, store, validation
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
 
@@ -55,7 +55,8 @@ PARAMETERS = ("robots", "trials", "seconds", "seed", "engine")
 def build(args: argparse.Namespace) -> list[st.Study]:
     """The validated studies of ``args`` (errors before anything compiles)."""
     return [
-        st.validate(options.apply(s, args), "command line") for s in fidelity.studies(args.preset)
+        validation.validate(options.apply(s, args), "command line")
+        for s in fidelity.studies(args.preset)
     ]
 
 
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         plan = build(args)
-    except st.StudyError as e:
+    except schema.StudyError as e:
         print(f"sweeps/fidelity.py: error: {e}", file=sys.stderr)
         return 2
     paths, t0 = [], time.perf_counter()

@@ -35,7 +35,7 @@ import jax
 from mjx_legs.analysis import summary
 from mjx_legs.core import robots
 from mjx_legs.study import compile as cp
-from mjx_legs.study import options, presets, store
+from mjx_legs.study import options, presets, schema, store, validation
 from mjx_legs.study import plan as pl
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
@@ -72,18 +72,18 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     for k in kinds:
         if k not in presets.KINDS:
-            raise st.StudyError(
+            raise schema.StudyError(
                 f"--kinds: {k!r} is not a study kind; one of {', '.join(presets.KINDS)}"
             )
     if "baselines" in kinds and "intact" not in kinds:
-        raise st.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
+        raise schema.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
     if "baselines" in kinds and kinds.index("baselines") < kinds.index("intact"):
-        raise st.StudyError("--kinds: intact must run before baselines")
+        raise schema.StudyError("--kinds: intact must run before baselines")
     if args.tile is not None and args.tile < 1:
-        raise st.StudyError(f"--tile = {args.tile}: a whole number >= 1")
+        raise schema.StudyError(f"--tile = {args.tile}: a whole number >= 1")
     # Each kind's preset with the parameters given, as its own sweep script builds it.
     return [
-        st.validate(options.apply(presets.preset(args.preset, k), args), "command line")
+        validation.validate(options.apply(presets.preset(args.preset, k), args), "command line")
         for k in kinds
     ]
 
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         plan = studies(args)
-    except st.StudyError as e:
+    except schema.StudyError as e:
         print(f"sweeps/paper.py: error: {e}", file=sys.stderr)
         return 2
     if not args.no_deterministic:

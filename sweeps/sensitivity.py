@@ -44,7 +44,7 @@ if __package__ in (None, ""):  # run as a script: python sweeps/sensitivity.py
 from mjx_legs import cli
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import robots
-from mjx_legs.study import options, schema
+from mjx_legs.study import options, schema, studyfile, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
@@ -151,7 +151,7 @@ def sensitivity_study(
         save_series=SAVE_SERIES,
         **study_fields,
     )
-    return st.validate(study, f"sensitivity preset {preset!r}")
+    return validation.validate(study, f"sensitivity preset {preset!r}")
 
 
 def main(argv=None) -> int:
@@ -170,10 +170,10 @@ def main(argv=None) -> int:
     try:
         base = None if args.spec else sensitivity_study(args.preset, seconds=args.seconds)
         study = options.from_args(NAME, args, base=base)
-    except st.StudyError as e:
+    except schema.StudyError as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
     if args.write_spec is not None:
-        args.write_spec.write_text(json.dumps(st.to_dict(study), indent=1) + "\n")
+        args.write_spec.write_text(json.dumps(studyfile.to_dict(study), indent=1) + "\n")
         print(f"wrote {args.write_spec} ({len(study.groups)} groups); run it with --spec")
         return 0
     n = len(tb.expand(study, study.robots[0]))

@@ -10,7 +10,7 @@ import pathlib
 import numpy as np
 
 from mjx_legs.core import gaits, robots
-from mjx_legs.study import options, presets, store
+from mjx_legs.study import options, presets, store, studyfile
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
@@ -174,7 +174,7 @@ def fake_dataset(study: st.Study, n_legs: int = 4, seconds: float | None = None,
         }
     )
     attrs = {
-        "study": st.to_json(study),
+        "study": studyfile.to_json(study),
         "study_name": study.name,
         "study_kind": study.kind,
         "n_legs": n_legs,

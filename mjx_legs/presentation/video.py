@@ -45,8 +45,7 @@ from mjx_legs.core import cengine, robots
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.robots import Robot
-from mjx_legs.study import options, presets, provenance
-from mjx_legs.study import spec as st
+from mjx_legs.study import options, presets, provenance, schema
 from mjx_legs.study import table as tb
 
 # --- Markings [rgba] ----------------------------------------------------------------------
@@ -503,7 +502,7 @@ def video(args) -> int:
     the trial ``mjx-legs walk`` runs first with the same options, rendered."""
     study = options.trial_study(args)
     if len(study.robots) != 1:
-        raise st.StudyError(
+        raise schema.StudyError(
             f"command line: study.robots = {list(study.robots)}: one leg count (a video shows "
             "one robot)"
         )

@@ -19,7 +19,9 @@ from __future__ import annotations
 import dataclasses
 
 from mjx_legs.core import models
-from mjx_legs.study.spec import Group, Study, StudyError, validate
+from mjx_legs.study.schema import StudyError
+from mjx_legs.study.spec import Group, Study
+from mjx_legs.study.validation import validate
 
 INGREDIENTS = models.INGREDIENTS
 

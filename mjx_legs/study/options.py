@@ -5,8 +5,8 @@ generated from the schema.
 :class:`mjx_legs.study.spec.Group` (:mod:`mjx_legs.study.schema`): ``--b-slow`` for ``b_slow``,
 its help the field's help with its unit and allowed values. An option's text is read by the
 field's declaration (text that is no number fails while the options are parsed); the values
-are checked with the study they set, by :func:`mjx_legs.study.spec.validate` like a study
-file's, before anything is compiled, with messages naming the field, the value and what is
+are checked with the study they set, by :func:`mjx_legs.study.validation.validate` like a
+study file's, before anything is compiled, with messages naming the field, the value and what is
 allowed. :func:`given` reads back the options that were given, for
 :func:`mjx_legs.study.spec.override`.
 
@@ -27,7 +27,9 @@ from collections.abc import Iterable
 
 from mjx_legs.study import schema
 from mjx_legs.study.presets import PRESETS, preset
-from mjx_legs.study.spec import Group, Study, load, override, validate
+from mjx_legs.study.spec import Group, Study, override
+from mjx_legs.study.studyfile import load
+from mjx_legs.study.validation import validate
 
 CLASSES = (Study, Group)
 
@@ -36,7 +38,7 @@ CLASSES = (Study, Group)
 
 def _converter(name: str, m: schema.Meta):
     """An argparse type: the text read by the field's declaration (schema.parse_text); the
-    value is checked with the whole study (spec.validate), like a study file's."""
+    value is checked with the whole study (validation.validate), like a study file's."""
 
     def convert(text: str):
         try:

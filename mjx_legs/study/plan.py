@@ -33,8 +33,7 @@ import numpy as np
 
 from mjx_legs.core import metrics, robots
 from mjx_legs.core import rollout as ro
-from mjx_legs.study.schema import is_int
-from mjx_legs.study.spec import StudyError
+from mjx_legs.study.schema import StudyError, is_int
 
 # A batch of 1 compiles to a different program (different bits) than batches 2..7 on CPU.
 MIN_TILE = 2

@@ -13,7 +13,9 @@ import dataclasses
 from collections.abc import Mapping
 
 from mjx_legs.core import robots
-from mjx_legs.study.spec import INTACT_ALPHA, Group, Study, fail, override
+from mjx_legs.study.spec import Group, Study, override
+from mjx_legs.study.validation import fail
+from mjx_legs.study.values import INTACT_ALPHA
 
 KINDS = ("intact", "amputation", "baselines")
 PRESETS = ("quick", "paper")

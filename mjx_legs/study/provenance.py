@@ -33,7 +33,8 @@ import numpy as np
 
 import mjx_legs
 from mjx_legs.core import cengine, gaits, models, robots
-from mjx_legs.study.spec import Study, to_json
+from mjx_legs.study.spec import Study
+from mjx_legs.study.studyfile import to_json
 
 if TYPE_CHECKING:
     from mjx_legs.study.plan import Plan
@@ -41,8 +42,9 @@ if TYPE_CHECKING:
 # Modules of mjx_legs (dotted, from the package) whose source changes results: hashed into the
 # chunk key. The core layer (robot models, controller, sensing, closed loop, gait classes,
 # metrics, the trial) and the study modules that turn a study into trial parameters (the
-# parameters' declarations and defaults, the amputation patterns and their random draws, the
-# table of trials).
+# parameters' declarations and defaults, the checks and readers of their values, the
+# validation, the study file, the amputation patterns and their random draws, the table of
+# trials).
 RESULT_MODULES = (
     "core.bodies",
     "core.mjcf",
@@ -57,7 +59,10 @@ RESULT_MODULES = (
     "core.cengine",
     "core.models",
     "study.schema",
+    "study.values",
     "study.spec",
+    "study.validation",
+    "study.studyfile",
     "study.patterns",
     "study.table",
 )

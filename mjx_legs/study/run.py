@@ -87,7 +87,7 @@ from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import compile as cp
 from mjx_legs.study import plan as pl
-from mjx_legs.study import presets, provenance, store
+from mjx_legs.study import presets, provenance, schema, store, studyfile, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 from mjx_legs.study.presets import REFERENCE_TRIALS
@@ -109,7 +109,7 @@ def run_study(
 
     spec: a Study or a study file. Options as for :func:`run_studies`.
     """
-    study = spec if isinstance(spec, st.Study) else st.load(spec)
+    study = spec if isinstance(spec, st.Study) else studyfile.load(spec)
     return run_studies([study], out_dir, chunk_size, progress, **options)[study.name]
 
 
@@ -151,13 +151,13 @@ def run_studies(
     same run key are returned as they are. Under jax.distributed every process returns once
     process 0 has written the files.
     """
-    studies = tuple(s if isinstance(s, st.Study) else st.load(s) for s in specs)
+    studies = tuple(s if isinstance(s, st.Study) else studyfile.load(s) for s in specs)
     for study in studies:
-        st.validate(study)
+        validation.validate(study)
         st.check_resolved(study)
     _check_together(studies)
     if placement not in cp.PLACEMENTS:
-        raise st.StudyError(f"placement = {placement!r}: one of {', '.join(cp.PLACEMENTS)}")
+        raise schema.StudyError(f"placement = {placement!r}: one of {', '.join(cp.PLACEMENTS)}")
     tiles = {f"tile[{n}]": v for n, v in tile.items()} if isinstance(tile, Mapping) else {}
     options = {"chunk_size": chunk_size, "memory_budget": memory_budget}
     for name, v in (options | (tiles or {"tile": tile})).items():
@@ -193,11 +193,11 @@ def run_studies(
 def _check_together(studies: tuple[st.Study, ...]) -> None:
     """Studies run together share robots, settings and series_every, and differ in name."""
     if not studies:
-        raise st.StudyError("no study to run")
+        raise schema.StudyError("no study to run")
     first = studies[0]
     names = [s.name for s in studies]
     if len(set(names)) != len(names):
-        raise st.StudyError(f"studies run together need distinct names, got {names}")
+        raise schema.StudyError(f"studies run together need distinct names, got {names}")
     for s in studies[1:]:
         for field, a, b in (
             ("robots", first.robots, s.robots),
@@ -206,7 +206,7 @@ def _check_together(studies: tuple[st.Study, ...]) -> None:
             ("series_every", first.series_every, s.series_every),
         ):
             if a != b:
-                raise st.StudyError(
+                raise schema.StudyError(
                     f"studies {first.name!r} and {s.name!r} cannot run together: {field} "
                     f"{a!r} against {b!r} (run them one at a time)"
                 )
@@ -423,7 +423,7 @@ def fixed_alpha_reference(
     an intact study with the same robots, horizon and randomization is run first
     (``reference_trials`` trials, default the preset's REFERENCE_TRIALS).
     """
-    st.validate(study)  # every error shows before the reference run compiles
+    validation.validate(study)  # every error shows before the reference run compiles
     if intact is not None:
         paths = {n: _intact_file(pathlib.Path(intact), n) for n in study.robots}
     else:

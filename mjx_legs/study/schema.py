@@ -6,11 +6,12 @@ default, unit, allowed values, kind and help text. Everything else is derived fr
 declarations:
 
 - validation: :func:`check` is the one checker of a single value (type, finiteness, range,
-  choices, or the field's own ``check``); the few rules that relate several fields are named
-  functions in :mod:`mjx_legs.study.spec` (``RULES``). Every error names the field, the value
-  and what is allowed (:class:`Invalid`, raised as ``StudyError`` by the spec);
+  choices, or the field's own ``check``, :mod:`mjx_legs.study.values`); the few rules that
+  relate several fields are named functions in :mod:`mjx_legs.study.validation` (``RULES``).
+  Every error names the field, the value and what is allowed (:class:`Invalid`, raised as
+  :class:`StudyError` by the validation);
 - plain data: :func:`dump` and :func:`load` turn values into TOML/JSON data and back
-  (``spec.to_dict``/``from_dict``; the canonical JSON is hashed into chunk keys);
+  (``studyfile.to_dict``/``from_dict``; the canonical JSON is hashed into chunk keys);
 - the command line: :mod:`mjx_legs.study.options` adds one option per field, ``--b-slow`` for
   ``b_slow`` (:func:`flag`), whose text :func:`parse_text` reads and :func:`check` checks, with
   :func:`cli_help` as its help (help text, unit, allowed values);
@@ -52,9 +53,13 @@ KINDS = ("traced", "static", "host")
 NO_UNIT = "-"  # the unit of a value that is no quantity (a name, a choice, a seed)
 
 
+class StudyError(ValueError):
+    """A study specification is invalid; the message names the field, value and what is allowed."""
+
+
 class Invalid(ValueError):
     """A value is not allowed: ``value`` (the offending value, possibly one element) and
-    ``allowed`` (what is). The spec turns it into a StudyError naming the field."""
+    ``allowed`` (what is). The validation turns it into a StudyError naming the field."""
 
     def __init__(self, value, allowed: str):
         super().__init__(f"{value!r}: {allowed}")
@@ -187,8 +192,8 @@ def _in_bounds(m: Meta, v) -> bool:
 
 
 def check(m: Meta, value) -> None:
-    """Raise :class:`Invalid` unless ``value`` is allowed by ``m`` (alone; cross-field rules are
-    the spec's)."""
+    """Raise :class:`Invalid` unless ``value`` is allowed by ``m`` (alone; the rules that relate
+    several fields are :mod:`mjx_legs.study.validation`'s)."""
     if value is None:
         if m.optional:
             return

@@ -36,8 +36,8 @@ from mjx_legs.study.spec import (
     Study,
     alpha_for,
     check_resolved,
-    fail,
 )
+from mjx_legs.study.validation import fail
 
 # Every per-trial column, in order: the trial index, then the columns the schema declares.
 COLUMNS = ("trial",) + tuple(

@@ -16,7 +16,9 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 
-from mjx_legs.study.spec import Group, Study, StudyError, override, validate
+from mjx_legs.study.schema import StudyError
+from mjx_legs.study.spec import Group, Study, override
+from mjx_legs.study.validation import validate
 
 # [1] the fixed baseline's alpha per robot: the mean converged alpha of the intact paper-scale
 # runs on the C engine (docs/report/paper/baselines-trials.csv, column alpha_fixed).

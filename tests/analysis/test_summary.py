@@ -5,8 +5,7 @@ import pytest
 import xarray as xr
 
 from mjx_legs.analysis import summary
-from mjx_legs.study import presets, store
-from mjx_legs.study import spec as st
+from mjx_legs.study import presets, store, studyfile
 from mjx_legs.study import table as tb
 from tests.helpers import fake_results, small_study
 
@@ -19,7 +18,7 @@ def test_dataset_round_trip_and_summary(tmp_path):
         fake_results(t),
         ("L1", "L2", "R1", "R2"),
         np.arange(5) * 0.1,
-        {"study": st.to_json(s), "n_legs": 4},
+        {"study": studyfile.to_json(s), "n_legs": 4},
     )
     path = store.write_dataset(ds, tmp_path / "x.nc")
     back = store.load(path, lazy=False)
@@ -29,7 +28,7 @@ def test_dataset_round_trip_and_summary(tmp_path):
     assert back.disabled.dtype == bool and back.fell.dtype == bool
     assert back.group.values.tolist()[:4] == ["intact"] * 3 + ["amp"]
     assert back.gait_class_end.attrs["flag_meanings"].split()[2] == "trot"
-    assert st.loads(back.attrs["study"], fmt="json") == s
+    assert studyfile.loads(back.attrs["study"], fmt="json") == s
     assert store.read_attr(path, "n_legs") == 4 and store.read_attr(tmp_path / "no.nc", "x") is None
 
     for name, unit in (("walk_speed_end", "m/s"), ("speed_end", "m/s"), ("turn_rate_end", "deg/s")):
@@ -68,7 +67,7 @@ def test_summary_of_an_older_file_reads_the_net_speed(tmp_path):
     s = small_study()
     t = tb.expand(s, 4)
     res = {k: v for k, v in fake_results(t).items() if k[2:] not in store.STAND_INS}
-    attrs = {"study": st.to_json(s), "n_legs": 4, "study_name": "small"}
+    attrs = {"study": studyfile.to_json(s), "n_legs": 4, "study_name": "small"}
     ds = store.build_dataset(t, res, ("L1", "L2", "R1", "R2"), np.arange(5) * 0.1, attrs)
     path = store.write_dataset(ds, tmp_path / "small-legs4.nc")
     assert store.lacking(ds) == tuple(store.STAND_INS)

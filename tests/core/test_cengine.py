@@ -18,8 +18,7 @@ import pytest
 from mjx_legs.core import cengine, models, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.core import servo as sv
-from mjx_legs.study import spec as st
-from mjx_legs.study import store
+from mjx_legs.study import schema, store, validation
 from tests.programs import ENGINE_STUDY, assert_same_results, run_engine
 
 # Ticks over which the engines agree within the tolerances below, with noise (the same draws)
@@ -93,8 +92,8 @@ def test_numpy_servo_matches_the_rollout_servo():
 
 
 def test_unknown_engine_is_refused_before_anything_runs():
-    with pytest.raises(st.StudyError, match="engine.*gpu.*mjx, c"):
-        st.validate(dataclasses.replace(ENGINE_STUDY, engine="gpu"))
+    with pytest.raises(schema.StudyError, match="engine.*gpu.*mjx, c"):
+        validation.validate(dataclasses.replace(ENGINE_STUDY, engine="gpu"))
 
 
 class _Stop(Exception):

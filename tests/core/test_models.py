@@ -8,8 +8,8 @@ import pytest
 
 from mjx_legs.core import bodies, models, robots
 from mjx_legs.core import sensing as sn
+from mjx_legs.study import schema, store, validation
 from mjx_legs.study import spec as st
-from mjx_legs.study import store
 from tests.programs import ENGINE_TILE, run_engine
 
 # A new model as a user would add it: the lab's body with feet twice as heavy, and the lab's
@@ -84,8 +84,8 @@ def test_a_registered_model_is_one_study_value(new_model):
     heavier = robot.total_mass - lab.total_mass  # the foot sphere hangs on the tibia
     np.testing.assert_allclose(heavier, 4 * (HEAVY_FOOT - bodies.LAB_BODY.foot_mass), rtol=1e-6)
     assert robot.spec == models.BODIES[NEW]
-    with pytest.raises(st.StudyError, match="model.*'test_unregistered'"):
-        st.validate(_study("test_unregistered"))
+    with pytest.raises(schema.StudyError, match="model.*'test_unregistered'"):
+        validation.validate(_study("test_unregistered"))
 
 
 def _study(model: str, engine: str = "mjx") -> st.Study:

@@ -12,7 +12,7 @@ import pytest
 
 from mjx_legs.core import robots
 from mjx_legs.core import rollout as ro
-from mjx_legs.study import provenance
+from mjx_legs.study import provenance, schema, validation
 from mjx_legs.study import spec as st
 
 needs_warp = pytest.mark.skipif(
@@ -28,9 +28,9 @@ def test_physics_is_a_checked_setting_of_the_study():
     with pytest.raises(ValueError, match="physics must be one of jax, warp"):
         ro.Settings(physics="cuda")
     study = st.Study(name="s", groups=(st.Group(name="g", trials=1),), physics="warp")
-    assert st.validate(study).settings().physics == "warp"
-    with pytest.raises(st.StudyError, match="physics = 'warp'.*engine 'c'"):
-        st.validate(dataclasses.replace(study, engine="c"))
+    assert validation.validate(study).settings().physics == "warp"
+    with pytest.raises(schema.StudyError, match="physics = 'warp'.*engine 'c'"):
+        validation.validate(dataclasses.replace(study, engine="c"))
     assert provenance.physics_versions(ro.Settings()) == {}
 
 

@@ -7,8 +7,7 @@ import json
 import pytest
 
 from mjx_legs.presentation import figures, report
-from mjx_legs.study import spec as st
-from mjx_legs.study import store
+from mjx_legs.study import store, studyfile
 from tests.helpers import (
     amputation_study,
     baselines_study,
@@ -40,11 +39,11 @@ def test_find_results_by_name_then_by_groups(tmp_path):
     assert "sensitivity" not in found.files
     assert report.classify({"study_name": "sensitivity-x"})[0] == "sensitivity"
     renamed = dataclasses.replace(small_sensitivity_study(), name="grid6")
-    assert report.classify({"study_name": "grid6", "study": st.to_json(renamed)}) == (
+    assert report.classify({"study_name": "grid6", "study": studyfile.to_json(renamed)}) == (
         "sensitivity",
         False,
     )
-    assert report.classify({"study_name": "x", "study": st.to_json(baselines_study())}) == (
+    assert report.classify({"study_name": "x", "study": studyfile.to_json(baselines_study())}) == (
         "baselines",
         False,
     )

@@ -2,8 +2,7 @@
 
 import pytest
 
-from mjx_legs.study import options
-from mjx_legs.study import spec as st
+from mjx_legs.study import options, schema
 from mjx_legs.study import table as tb
 from tests.helpers import option_args
 
@@ -23,7 +22,7 @@ def test_from_args_overrides():
         "amputation", option_args("amputation", "--amputation", "L1,R3;L2", "--trials", "4")
     )
     assert list(tb.expand(a, 6).pattern) == ["L1,R3", "L2", "L1,R3", "L2"]
-    with pytest.raises(st.StudyError, match="robots = 5"):
+    with pytest.raises(schema.StudyError, match="robots = 5"):
         options.from_args("intact", option_args("intact", "--robots", "4,5"))
     s = options.from_args(
         "intact", option_args("intact", "--b-slow", "0.001", "--mode", "slow_only")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mjx_legs.study import options, patterns
+from mjx_legs.study import options, patterns, schema, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 from tests.helpers import option_args, small_study
@@ -38,8 +38,8 @@ def test_one_pattern_parser_for_files_lists_and_the_command_line():
     from_cli = tb.expand(options.from_args("amputation", cli_args), 4)
     for t in (as_text, as_list, from_cli):
         assert list(t.pattern) == ["L1,R2", "L2"]
-    with pytest.raises(st.StudyError, match="'L9' on 4 legs"):
-        st.validate(one_group("L1;L9"))
+    with pytest.raises(schema.StudyError, match="'L9' on 4 legs"):
+        validation.validate(one_group("L1;L9"))
 
 
 def test_random_patterns_follow_the_study_and_are_reproducible():

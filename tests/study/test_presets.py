@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mjx_legs.study import presets
+from mjx_legs.study import presets, schema, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
@@ -11,7 +11,7 @@ from mjx_legs.study import table as tb
 @pytest.mark.parametrize("kind", presets.KINDS)
 def test_presets(kind):
     quick, paper = presets.preset("quick", kind), presets.preset("paper", kind)
-    st.validate(quick), st.validate(paper)
+    validation.validate(quick), validation.validate(paper)
     assert quick.robots == (6,) and paper.robots == (4, 6, 8, 20)
     assert paper.seconds == 30.0
     n = {"intact": 200, "amputation": 500, "baselines": 200}[kind]
@@ -21,7 +21,7 @@ def test_presets(kind):
     if kind == "baselines":
         assert [g.mode for g in paper.groups] == list(presets.BASELINE_MODES)
         assert st.unresolved(paper) == ["fixed"]
-    with pytest.raises(st.StudyError, match="name = 'fast'"):
+    with pytest.raises(schema.StudyError, match="name = 'fast'"):
         presets.preset("fast", kind)
 
 

@@ -21,7 +21,7 @@ import xarray as xr
 
 from mjx_legs.core import robots
 from mjx_legs.study import compile as cp
-from mjx_legs.study import executables, presets, store
+from mjx_legs.study import executables, presets, schema, store, studyfile
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
@@ -80,7 +80,7 @@ def test_small_study_end_to_end(engine_reference):
     assert active[ds.time.values < 0.49].all() and not active[ds.time.values > 0.51].any()
     assert ds.contact.dtype == bool and ds.pos.dims == ("series", "time", "xyz")
     a = ds.attrs
-    assert st.loads(a["study"], fmt="json") == STUDY
+    assert studyfile.loads(a["study"], fmt="json") == STUDY
     assert a["n_legs"] == 4 and a["tile"] == TILE and a["chunk_size"] == TILE
     assert a["model_hash"] == robots.load_robot(4).model_hash and a["platform"] == "cpu"
     for key in ("git_commit", "jax_version", "mujoco_version", "device_kind", "run_key"):
@@ -181,9 +181,9 @@ def test_studies_run_together_give_each_study_its_separate_results(engine_refere
 def test_studies_run_together_must_share_settings(monkeypatch):
     monkeypatch.setattr(cp, "compile_program", lambda *a: pytest.fail("compiled"))
     longer = dataclasses.replace(STUDY, name="longer", seconds=2.0)
-    with pytest.raises(st.StudyError, match="settings"):
+    with pytest.raises(schema.StudyError, match="settings"):
         runner.run_studies([STUDY, longer], "/nonexistent/never-written")
-    with pytest.raises(st.StudyError, match="distinct names"):
+    with pytest.raises(schema.StudyError, match="distinct names"):
         runner.run_studies([STUDY, STUDY], "/nonexistent/never-written")
 
 
@@ -205,7 +205,7 @@ def _finish(proc, timeout=900) -> str:
 
 def _spec_file(tmp_path) -> pathlib.Path:
     spec = tmp_path / "e2e.json"
-    spec.write_text(st.to_json(STUDY))
+    spec.write_text(studyfile.to_json(STUDY))
     return spec
 
 
@@ -273,10 +273,10 @@ def test_spmd_placement_runs_and_agrees_to_rounding(engine_reference, tmp_path, 
 
 def test_bad_dataclass_study_fails_in_run_study_before_compiling(no_compile, tmp_path):
     bad = dataclasses.replace(small_study(), robots=(4, 7))
-    with pytest.raises(st.StudyError, match="robots = 7"):
+    with pytest.raises(schema.StudyError, match="robots = 7"):
         runner.run_study(bad, tmp_path)
     unresolved = presets.preset("quick", "baselines")
-    with pytest.raises(st.StudyError, match="alpha_fixed = 'intact'"):
+    with pytest.raises(schema.StudyError, match="alpha_fixed = 'intact'"):
         runner.run_study(unresolved, tmp_path)
 
 
@@ -284,14 +284,14 @@ def test_bad_dataclass_study_fails_in_run_study_before_compiling(no_compile, tmp
     "option, value", [("chunk_size", 0), ("tile", -2), ("memory_budget", 0), ("tile", 2.5)]
 )
 def test_bad_engine_options_fail_before_compiling(option, value, no_compile, tmp_path):
-    with pytest.raises(st.StudyError, match=f"{option} = {value}"):
+    with pytest.raises(schema.StudyError, match=f"{option} = {value}"):
         runner.run_study(small_study(), tmp_path, **{option: value})
-    with pytest.raises(st.StudyError, match="placement = 'mesh'"):
+    with pytest.raises(schema.StudyError, match="placement = 'mesh'"):
         runner.run_study(small_study(), tmp_path, placement="mesh")
 
 
 def test_bad_per_robot_tile_fails_before_compiling(no_compile, tmp_path):
-    with pytest.raises(st.StudyError, match=r"tile\[4\] = 0"):
+    with pytest.raises(schema.StudyError, match=r"tile\[4\] = 0"):
         runner.run_study(small_study(), tmp_path, tile={4: 0})
 
 

@@ -17,7 +17,7 @@ from mjx_legs import cli
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import compile as cp
-from mjx_legs.study import options, schema, store
+from mjx_legs.study import options, schema, store, studyfile, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
@@ -77,7 +77,7 @@ SAMPLES = {
 
 def with_value(cls, name, value) -> st.Study:
     top, group = ({name: value}, {}) if cls is st.Study else ({}, {name: value})
-    return st.validate(st.override(BASE, top, group))
+    return validation.validate(st.override(BASE, top, group))
 
 
 def test_every_parameter_is_declared_with_kind_unit_and_help():
@@ -118,9 +118,9 @@ def test_every_parameter_is_an_option(cls, name, m):
 @pytest.mark.parametrize("cls, name, m", FIELDS, ids=IDS)
 def test_every_parameter_round_trips_through_toml_and_json(cls, name, m):
     study = with_value(cls, name, SAMPLES[f"{cls.__name__}.{name}"][1])
-    assert st.loads(st.to_json(study), fmt="json") == study
-    assert st.loads(_toml(st.to_dict(study))) == study
-    assert json.loads(st.to_json(study)) != json.loads(st.to_json(BASE))
+    assert studyfile.loads(studyfile.to_json(study), fmt="json") == study
+    assert studyfile.loads(_toml(studyfile.to_dict(study))) == study
+    assert json.loads(studyfile.to_json(study)) != json.loads(studyfile.to_json(BASE))
 
 
 @pytest.mark.parametrize("cls, name, m", FIELDS, ids=IDS)

@@ -1,12 +1,13 @@
-"""mjx_legs.study.spec: study files and their round trips, and validation that names the field
-and value of every error before anything is compiled."""
+"""Study files (mjx_legs.study.studyfile) and their round trips, and validation
+(mjx_legs.study.validation) that names the field and value of every error before anything is
+compiled."""
 
 import numpy as np
 import pytest
 
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import run as runner
-from mjx_legs.study import spec as st
+from mjx_legs.study import schema, studyfile
 from mjx_legs.study import table as tb
 from tests.helpers import ROOT, small_study
 
@@ -32,21 +33,21 @@ amputation_time = 1.0
 
 @pytest.mark.parametrize("path", sorted(SWEEPS.glob("*.toml")), ids=lambda p: p.name)
 def test_example_study_files_are_valid(path):
-    study = st.load(path)
+    study = studyfile.load(path)
     assert study.groups and study.robots
 
 
 def test_round_trip_through_dict_and_json():
     s = small_study()
-    assert st.from_dict(st.to_dict(s)) == s
-    assert st.loads(st.to_json(s), fmt="json") == s
-    t = st.loads(GOOD)
+    assert studyfile.from_dict(studyfile.to_dict(s)) == s
+    assert studyfile.loads(studyfile.to_json(s), fmt="json") == s
+    t = studyfile.loads(GOOD)
     assert [g.name for g in t.groups] == ["intact", "amp"]
     assert t.settings() == ro.Settings(seconds=2.0)
 
 
 def test_per_robot_alpha_table_and_for_robot():
-    s = st.loads(
+    s = studyfile.loads(
         GOOD.replace(
             'name = "intact"\n', 'name = "f"\nmode = "fixed"\nalpha_fixed = { "4" = 0.07 }\n'
         )
@@ -110,8 +111,8 @@ def _bad_dict(change: dict) -> dict:
 def test_bad_spec_fails_with_named_field_before_compiling(
     what, change, words, no_compile, tmp_path
 ):
-    with pytest.raises(st.StudyError) as info:
-        study = st.from_dict(_bad_dict(change), "bad.toml")
+    with pytest.raises(schema.StudyError) as info:
+        study = studyfile.from_dict(_bad_dict(change), "bad.toml")
         runner.run_study(study, tmp_path)  # not reached: from_dict validates
     msg = str(info.value)
     for w in words:
@@ -120,15 +121,15 @@ def test_bad_spec_fails_with_named_field_before_compiling(
 
 
 def test_unreadable_and_malformed_files(tmp_path):
-    with pytest.raises(st.StudyError, match="cannot read"):
-        st.load(tmp_path / "missing.toml")
+    with pytest.raises(schema.StudyError, match="cannot read"):
+        studyfile.load(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nrobots = [4\n')
-    with pytest.raises(st.StudyError, match=r"bad.toml: malformed TOML"):
-        st.load(bad)
+    with pytest.raises(schema.StudyError, match=r"bad.toml: malformed TOML"):
+        studyfile.load(bad)
     bad_json = tmp_path / "bad.json"
     bad_json.write_text("{")
-    with pytest.raises(st.StudyError, match="malformed JSON"):
-        st.load(bad_json)
-    with pytest.raises(st.StudyError, match="name is missing"):
-        st.loads("[[group]]\ntrials = 1\n")
+    with pytest.raises(schema.StudyError, match="malformed JSON"):
+        studyfile.load(bad_json)
+    with pytest.raises(schema.StudyError, match="name is missing"):
+        studyfile.loads("[[group]]\ntrials = 1\n")

@@ -6,8 +6,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from mjx_legs.study import spec as st
-from mjx_legs.study import store
+from mjx_legs.study import store, studyfile
 from mjx_legs.study import table as tb
 from tests.helpers import fake_results, small_study
 
@@ -34,7 +33,7 @@ def test_metric_units_and_the_stand_ins_of_an_older_file(tmp_path):
     s = small_study()
     t = tb.expand(s, 4)
     res = fake_results(t)
-    attrs = {"study": st.to_json(s), "n_legs": 4, "study_name": "small"}
+    attrs = {"study": studyfile.to_json(s), "n_legs": 4, "study_name": "small"}
     ds = store.build_dataset(t, res, ("L1", "L2", "R1", "R2"), np.arange(5) * 0.1, attrs)
     for name in ("walk_speed_pre", "walk_speed_end", "speed_end"):
         assert ds[name].attrs["units"] == "m/s", name

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from mjx_legs.core import bodies
+from mjx_legs.study import schema, validation
 from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 from tests.helpers import small_study
@@ -104,7 +105,7 @@ def test_model_names_expand_to_body_and_sensing():
             st.Group(name="c", trials=1, model="as_written+sensing"),
         ),
     )
-    t = tb.expand(st.validate(s), 4)
+    t = tb.expand(validation.validate(s), 4)
     assert list(t.body) == [bodies.DEFAULT_BODY] * 2 + ["as_written"] * 2
     assert list(t.sensing) == ["lab", "lab", "as_written", "lab"]
     assert t.bodies == (bodies.DEFAULT_BODY, "as_written")
@@ -112,8 +113,8 @@ def test_model_names_expand_to_body_and_sensing():
     np.testing.assert_array_equal(p.body, [0.0, 1.0])
     np.testing.assert_array_equal(p.sensing.per_weight, [0.0, 0.0])  # both rows: lab sensing
     np.testing.assert_array_equal(t.params().sensing.per_weight, [0, 0, 1, 0])
-    with pytest.raises(st.StudyError, match="group\\[0\\].model = 'lab-wheels'"):
-        st.validate(
+    with pytest.raises(schema.StudyError, match="group\\[0\\].model = 'lab-wheels'"):
+        validation.validate(
             dataclasses.replace(s, groups=(st.Group(name="x", trials=1, model="lab-wheels"),))
         )
 
@@ -131,7 +132,7 @@ def test_a_models_layout_is_a_column_and_a_variant():
             st.Group(name="c", trials=1),
         ),
     )
-    t8, t20 = (tb.expand(st.validate(s), n) for n in (8, 20))
+    t8, t20 = (tb.expand(validation.validate(s), n) for n in (8, 20))
     assert t8.pairs_per_segment.tolist() == [2, 1, 1] and t20.pairs_per_segment.tolist() == [
         2,
         1,
@@ -141,10 +142,12 @@ def test_a_models_layout_is_a_column_and_a_variant():
     np.testing.assert_array_equal(t8.params().body, [0, 1, 1])
     np.testing.assert_array_equal(t20.params().body, [0, 1, 0])
     # One MJX program holds one layout: refused before anything compiles, naming both models.
-    with pytest.raises(st.StudyError, match=r"group\[1\].model = 'lab_pairs1'.*'lab_pairs2' on 8"):
-        st.validate(dataclasses.replace(s, engine="mjx"))
+    with pytest.raises(
+        schema.StudyError, match=r"group\[1\].model = 'lab_pairs1'.*'lab_pairs2' on 8"
+    ):
+        validation.validate(dataclasses.replace(s, engine="mjx"))
     # ... unless the layouts agree on every robot of the study (lab is 4 x 1 on 8 legs).
     same = dataclasses.replace(s, engine="mjx", robots=(8,), groups=s.groups[1:])
-    assert tb.expand(st.validate(same), 8).variants == (("lab", 1),)
-    with pytest.raises(st.StudyError, match="'lab_pairs2' on 6 legs.*3 leg pairs"):
-        st.validate(dataclasses.replace(s, robots=(6,)))
+    assert tb.expand(validation.validate(same), 8).variants == (("lab", 1),)
+    with pytest.raises(schema.StudyError, match="'lab_pairs2' on 6 legs.*3 leg pairs"):
+        validation.validate(dataclasses.replace(s, robots=(6,)))

@@ -1,6 +1,6 @@
 """sweeps/sensitivity.py: the sensitivity study's presets and its spec file round trip."""
 
-from mjx_legs.study import spec as st
+from mjx_legs.study import studyfile
 from tests.helpers import sensitivity_sweep as sensitivity  # the module under test
 
 
@@ -39,6 +39,6 @@ def test_sensitivity_write_spec_round_trips(tmp_path):
     assert (
         sensitivity.main(["--preset", "quick", "--seconds", "12", "--write-spec", str(path)]) == 0
     )
-    back = st.load(path)
+    back = studyfile.load(path)
     assert back == sensitivity.sensitivity_study("quick", seconds=12.0)
     assert {g.amputation_time for g in back.groups if g.amputates} == {6.0}
