@@ -104,8 +104,9 @@ def print_row(r: dict) -> None:
 def print_agreement(r: dict) -> None:
     devs = ", ".join(f"{n} {r[f'{n}_dev']:.1e}" for n in COMPARED)
     print(
-        f"  agreement {r['legs']} legs {r.get('physics', 'jax')} {r['mode']}: max |mjx - c| over {r['ticks']} ticks: "
-        f"{devs}; within tolerance for {r['agree_ticks']}/{r['horizon_ticks']} ticks"
+        f"  agreement {r['legs']} legs {r.get('physics', 'jax')} {r['mode']}: max |mjx - c| "
+        f"over {r['ticks']} ticks: {devs}; within tolerance for {r['agree_ticks']}/"
+        f"{r['horizon_ticks']} ticks"
     )
 
 

@@ -42,7 +42,7 @@ from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
 # The study parameters this driver sets in every kind (options generated from the schema).
-PARAMETERS = ("robots", "seconds", "save_series", "engine")
+PARAMETERS = ("robots", "seconds", "save_series", "engine", "physics")
 
 
 def parse_args(argv=None) -> argparse.Namespace:

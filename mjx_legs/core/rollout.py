@@ -73,6 +73,9 @@ SERVO_SCHEMES = ("implicit", "explicit")
 # JAX's FFI (GPU kernels; needs the warp-lang package, the "warp" extra).
 PHYSICS = ("jax", "warp")
 
+# MuJoCo Warp's dense mass matrix stops at this many degrees of freedom (mujoco_warp io.py).
+WARP_DENSE_NV_MAX = 60
+
 JACOBIANS = {
     "auto": mujoco.mjtJacobian.mjJAC_AUTO,
     "dense": mujoco.mjtJacobian.mjJAC_DENSE,
@@ -105,6 +108,8 @@ class Settings:
       nv <= 74, small enough for dense code, which runs the 20-legged closed loop faster on
       the GPU and compiles it sooner than auto's sparse code, at a small cost on CPU
       (BENCHMARKS.md, the dense mass matrix). The smaller robots are dense under auto too.
+      MuJoCo Warp has no dense code above nv = WARP_DENSE_NV_MAX (60): under
+      ``physics="warp"`` "dense" means "auto" there (the 20-legged robot runs sparse).
     """
 
     seconds: float = 30.0
@@ -349,6 +354,8 @@ def physics_model(robot: Robot, settings: Settings) -> mujoco.MjModel:
     m.opt.iterations = settings.solver_iterations
     m.opt.ls_iterations = settings.ls_iterations
     m.opt.jacobian = JACOBIANS[settings.jacobian]
+    if settings.physics == "warp" and m.nv > WARP_DENSE_NV_MAX and settings.jacobian == "dense":
+        m.opt.jacobian = JACOBIANS["auto"]  # Warp has no dense code this size (Settings)
     spec = robot.spec
     if spec.servo == "velocity" and settings.servo_scheme == "implicit":
         m.dof_damping[robot.leg_dof_adr.ravel()] += spec.vel_gain
