@@ -5,7 +5,7 @@ One command (see BENCHMARKS.md for the CPU and GPU runs)::
     python -m benchmarks.bench --robots 4,6 --batches 1,32,256 --seconds 2 --c-engine --out b.json
 
 For each robot and batch size it compiles ``jax.jit(jax.vmap(make_rollout(robot, settings)))``
-of the default model with default :class:`mjx_legs.core.rollout.Settings` (controller + learning +
+of the default model with default :class:`mjx_legs.core.loop.Settings` (controller + learning +
 sensing + physics substeps + recording; flags override the knobs), a flat batch of (params, key)
 as sweeps run it, and reports:
 
@@ -56,7 +56,7 @@ import jax
 from benchmarks import c_engine, harness, tables
 from benchmarks.variants import BASE, Variant, base_options, parse_variant
 from mjx_legs.core import cengine
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
 
 # --- Constants ------------------------------------------------------------------------------
 # Default horizon of a trial [s]: throughput is steady state, so the horizon only has to make
@@ -108,7 +108,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--max-batch", type=int, help="ceiling of the automatic batch sweep")
     ap.add_argument("--batch-factor", type=int, default=2, help="growth of the automatic sweep")
     ap.add_argument("--seconds", type=float, default=DEFAULT_SECONDS, help="simulated s per trial")
-    d = rl.Settings()
+    d = lp.Settings()
     ap.add_argument("--substeps", type=int, default=d.substeps)
     ap.add_argument("--solver-iterations", type=int, default=d.solver_iterations)
     ap.add_argument("--ls-iterations", type=int, default=d.ls_iterations)
@@ -157,7 +157,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="compile only, at --fit-seconds: does this batch fit in device memory? "
         "e.g. 20=16384 (XLA's peak estimate of the program against the device's limit)",
     )
-    ap.add_argument("--fit-seconds", type=float, default=rl.Settings.seconds)
+    ap.add_argument("--fit-seconds", type=float, default=lp.Settings.seconds)
     ap.add_argument(
         "--compile-workers",
         type=int,
@@ -200,8 +200,8 @@ def c_workers(spec: str, cores: int) -> list[int]:
     return sorted(out)
 
 
-def settings_of(args: argparse.Namespace) -> rl.Settings:
-    return rl.Settings(
+def settings_of(args: argparse.Namespace) -> lp.Settings:
+    return lp.Settings(
         seconds=args.seconds,
         substeps=args.substeps,
         record_every=args.record_every,

@@ -32,7 +32,7 @@ from benchmarks.harness import (
 )
 from mjx_legs.core import cengine
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
 
 # C-engine trials per worker process: each worker then steps several trials between its
 # controller calls (one vmapped call per tick over its trials), as a study's chunk does.
@@ -59,13 +59,13 @@ COMPARED = tuple(AGREEMENT_ATOL)
 
 
 def bench_c(
-    n_legs: int, settings: rl.Settings, workers: int, trials: int, min_s: float = MIN_TIMED_S
+    n_legs: int, settings: lp.Settings, workers: int, trials: int, min_s: float = MIN_TIMED_S
 ) -> dict:
     """One C-engine row: ``trials`` trials of the default model on ``workers`` processes
     (1: in this process). A first call starts the workers and compiles their controllers; the
     calls after it are timed until ``min_s`` of wall time (at most C_MAX_REPS)."""
     robot = bench_robot(n_legs)
-    params = batched(rl.default_params(robot), trials)
+    params = batched(lp.default_params(robot), trials)
     keys = trial_keys(trials)
     first, times, _ = time_calls(
         lambda: cengine.run_trials(robot, settings, params, keys, workers), min_s, C_MAX_REPS
@@ -92,16 +92,16 @@ def bench_c(
     )
 
 
-def agreement_params(robot, mode: str) -> rl.TrialParams:
+def agreement_params(robot, mode: str) -> lp.TrialParams:
     """One trial of the agreement check, noise off: the default adaptive controller
     (``"adaptive"``) or a strong fixed alpha (``"fixed"``, CHECK_ALPHA)."""
     cp = ctl.default_params() if mode == "adaptive" else ctl.mode_params("fixed", CHECK_ALPHA)
-    return rl.default_params(robot, noise_std=0.0, controller=cp)
+    return lp.default_params(robot, noise_std=0.0, controller=cp)
 
 
 def agreement(
     n_legs: int,
-    settings: rl.Settings,
+    settings: lp.Settings,
     ticks: int = CHECK_TICKS,
     options: tuple[tuple[str, object], ...] = (),
 ) -> list[dict]:

@@ -26,8 +26,8 @@ import jax
 import numpy as np
 
 from benchmarks.c_engine import first_disagreement
-from mjx_legs.core import cengine, models, robots
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import engines, models, robots
+from mjx_legs.core import loop as lp
 
 FRICTIONS = (0.9, 1.0, 1.1)
 
@@ -50,13 +50,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 def compare(n_legs: int, model: str, seconds: float, pos_tol: float, o_tol: float) -> dict:
     m = models.resolve(model)
     robot = robots.load_robot(n_legs, m.body, m.pairs_per_segment)
-    settings = ro.Settings(seconds=seconds)
-    p = ro.default_params(robot, noise_std=0.0, sensing=models.sensing_params(m.sensing))
+    settings = lp.Settings(seconds=seconds)
+    p = lp.default_params(robot, noise_std=0.0, sensing=models.sensing_params(m.sensing))
     params = jax.tree.map(lambda x: np.stack([x] * len(FRICTIONS)), p)
     params = dataclasses.replace(params, friction=np.asarray(FRICTIONS, np.float32))
     keys = jax.vmap(jax.random.key)(np.arange(len(FRICTIONS)))
-    mjx_rec = jax.device_get(jax.jit(jax.vmap(ro.make_rollout(robot, settings)))(params, keys))
-    c_rec = cengine.run_trials(robot, settings, params, keys, workers=1)
+    mjx_rec = engines.get("mjx").run_trials(robot, settings, params, keys)
+    c_rec = engines.get("c").run_trials(robot, settings, params, keys, workers=1)
     pos = first_disagreement(np.asarray(mjx_rec.pos), c_rec.pos, pos_tol)
     o = first_disagreement(np.asarray(mjx_rec.o), c_rec.o, o_tol)
     ticks = np.minimum(pos, o)

@@ -2,7 +2,9 @@
 
 :func:`compile_rollout` lowers and compiles ``jax.jit(jax.vmap(...))`` of one (robot, settings,
 batch, variant) once per process, timing tracing + lowering and XLA compilation apart and
-counting persistent-cache hits; :func:`compile_ahead` compiles several on threads;
+counting persistent-cache hits (the closed loop is the MJX engine's own program,
+:func:`mjx_legs.core.engines.mjx_program`, so that the engine's later calls of that batch reuse
+the executable); :func:`compile_ahead` compiles several on threads;
 :func:`bench_mjx` times one compiled program (:func:`time_calls`) into a row (columns: the
 module docstring of :mod:`benchmarks.bench`); :func:`fit_row` asks XLA whether a batch of the
 study program fits in device memory. :func:`environment` records the device, versions, cores
@@ -30,8 +32,8 @@ import mujoco
 import numpy as np
 
 from benchmarks.variants import physics_rollout
-from mjx_legs.core import cengine, robots
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import cengine, engines, robots
+from mjx_legs.core import loop as lp
 from mjx_legs.study import compile as study_compile
 from mjx_legs.study import provenance
 
@@ -143,7 +145,7 @@ _COMPILED: set[tuple] = set()
 def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True) -> tuple:
     """The arguments of a ``batch``-trial call: (params, keys), or for the "study" stage the
     engine's (params, seed, trial index); placed on the default device if ``device``."""
-    params = batched(rl.default_params(robot), batch)
+    params = batched(lp.default_params(robot), batch)
     if stage == "study":
         args = (params, np.zeros(batch, np.uint32), np.arange(batch, dtype=np.uint32))
     else:
@@ -154,7 +156,7 @@ def call_args(robot, batch: int, stage: str = "closed-loop", device: bool = True
 @functools.cache
 def compile_rollout(
     n_legs: int,
-    settings: rl.Settings,
+    settings: lp.Settings,
     batch: int,
     precision: str | None = None,
     options: tuple[tuple[str, object], ...] = (),
@@ -169,9 +171,10 @@ def compile_rollout(
     robot = bench_robot(n_legs)
     if stage == "study":
         fn = study_compile.program(robot, settings)
+    elif stage == "closed-loop":  # the MJX engine's own program: engines.get("mjx") runs it
+        fn = engines.mjx_program(robot, settings)
     else:
-        make = rl.make_rollout if stage == "closed-loop" else physics_rollout
-        fn = jax.jit(jax.vmap(make(robot, settings)))
+        fn = jax.jit(jax.vmap(physics_rollout(robot, settings)))
     t0 = time.perf_counter()
     with jax.default_matmul_precision(precision) if precision else contextlib.nullcontext():
         lowered = fn.lower(*call_args(robot, batch, stage, device=False))
@@ -191,7 +194,7 @@ def compile_rollout(
     )
 
 
-def fit_row(n_legs: int, batch: int, settings: rl.Settings, options=()) -> dict:
+def fit_row(n_legs: int, batch: int, settings: lp.Settings, options=()) -> dict:
     """Compile (do not run) ``batch`` trials of the study program (closed loop + metrics,
     :func:`mjx_legs.study.compile.program`) under ``settings``; XLA's peak memory estimate of the
     program against the device's memory limit (``bytes_limit``; None on CPU)."""
@@ -276,7 +279,7 @@ def time_calls(call, min_s: float = MIN_TIMED_S, max_reps: int = MAX_TIMED_REPS)
 
 def bench_mjx(
     n_legs: int,
-    settings: rl.Settings,
+    settings: lp.Settings,
     batch: int,
     min_s: float,
     precision: str | None = None,

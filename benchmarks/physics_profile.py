@@ -44,8 +44,8 @@ from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smoot
 
 from benchmarks.bench import _ints
 from benchmarks.harness import environment, time_calls
+from mjx_legs.core import loop as lp
 from mjx_legs.core import robots
-from mjx_legs.core import rollout as rl
 from mjx_legs.study import provenance
 
 # The profiled body: the as-written one, whose position servos hold the stand pose with a
@@ -59,7 +59,7 @@ SETTLE_S = 0.46
 
 # [rad] std of the initial joint offsets, as the study's default TrialParams.joint_jitter, so
 # the batch's trials are distinct states (an unbatched computation would time as one trial).
-JOINT_JITTER = float(rl.TrialParams.joint_jitter)
+JOINT_JITTER = float(lp.TrialParams.joint_jitter)
 
 # Stage applications per timed call: enough that one call's fixed cost (dispatch, moving the
 # batch of Data in and out) is small next to the stages, which the "loop" row then removes.
@@ -145,7 +145,7 @@ def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
     state (``stages_compose``): if not, the split does not time what a step does.
     """
     robot = robots.load_robot(n_legs, PROFILE_BODY)
-    m = rl.physics_model(robot, rl.Settings(jacobian=jacobian))
+    m = lp.physics_model(robot, lp.Settings(jacobian=jacobian))
     mx = mjx.put_model(m, device=jax.local_devices()[0])
     data, step = settled_batch(robot, mx, batch)
     inputs = jax.jit(jax.vmap(lambda x: stage_inputs(mx, x)))(data)
@@ -238,7 +238,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="6,20", help="leg counts")
     ap.add_argument("--batch", type=int, default=128, help="trials per call")
-    ap.add_argument("--jacobian", default="auto,dense", help=f"modes, of {', '.join(rl.JACOBIANS)}")
+    ap.add_argument("--jacobian", default="auto,dense", help=f"modes, of {', '.join(lp.JACOBIANS)}")
     ap.add_argument("--min-time", type=float, default=1.0, help="timed seconds per stage")
     ap.add_argument("--out", type=pathlib.Path, help="JSON file (and a .md table beside it)")
     args = ap.parse_args(argv)
@@ -249,7 +249,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         )  # a clear error for a robot that does not exist, before compiling
     args.jacobian = args.jacobian.split(",")
     for j in args.jacobian:
-        rl.Settings(jacobian=j)
+        lp.Settings(jacobian=j)
     if args.batch < 1:
         ap.error(f"--batch must be >= 1, got {args.batch}")
     return args
@@ -264,7 +264,7 @@ def main(argv=None) -> list[dict]:
     for n in args.robots:
         for j in args.jacobian:
             sparse = support.is_sparse(
-                rl.physics_model(robots.load_robot(n, PROFILE_BODY), rl.Settings())
+                lp.physics_model(robots.load_robot(n, PROFILE_BODY), lp.Settings())
             )
             if j == "dense" and "auto" in args.jacobian and not sparse:
                 print(f"  {n:>2} legs: dense is what auto chose; not run twice")

@@ -4,9 +4,10 @@
     python benchmarks/step_cost.py --robots 4,6,8,20 --engines c --out cost.json
 
 For each robot and physics setting (servo scheme and substeps per tick), the same intact trials
-of the default model run on the C engine (``--c-workers`` processes, one trial after another in
-each) and on MJX (one compiled ``jit(vmap(rollout))`` at batch ``--batch``, timed on a second
-call, compilation reported apart). Times are scaled to a 30 s trial. The table prints side by
+of the default model run through each engine's ``run_trials`` (:mod:`mjx_legs.core.engines`):
+on the C engine (``--c-workers`` processes, one trial after another in each) and on MJX (its
+compiled ``jit(vmap(rollout))`` at batch ``--batch``), each timed on a second call, the first
+(MJX: compilation) reported apart. Times are scaled to a 30 s trial. The table prints side by
 side the settings measured in this one run, so their ratio is meaningful on any machine; the
 absolute figures belong to the machine that ran it (its platform and device are printed).
 """
@@ -25,8 +26,8 @@ if __package__ in (None, ""):  # run as a script: python benchmarks/step_cost.py
 import jax
 import numpy as np
 
-from mjx_legs.core import cengine, robots
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import cengine, engines, robots
+from mjx_legs.core import loop as lp
 
 TRIAL_S = 30.0  # [s] the study's trial, to which every time is scaled
 SETTINGS = ("implicit:8", "explicit:64")  # the former default and the converged one
@@ -36,7 +37,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="benchmarks/step_cost.py", description=__doc__.split("\n")[0])
     ap.add_argument("--robots", default="4,6")
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), metavar="SCHEME:SUBSTEPS")
-    ap.add_argument("--engines", default="c,mjx")
+    ap.add_argument("--engines", default="c,mjx", help=f"of {', '.join(engines.ENGINES)}")
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds timed")
     ap.add_argument("--trials", type=int, default=4, help="C-engine trials per worker")
     ap.add_argument("--c-workers", type=int, default=1)
@@ -46,45 +47,48 @@ def parse_args(argv=None) -> argparse.Namespace:
     a.robots = [robots.validate_leg_count(int(x)) for x in a.robots.split(",")]
     a.engines = a.engines.split(",")
     for e in a.engines:
-        if e not in ("c", "mjx"):
-            ap.error(f"--engines: unknown engine {e!r}; allowed: c, mjx")
+        try:
+            engines.get(e)
+        except ValueError as err:
+            ap.error(f"--engines: {err}")
     parsed = []
     for item in a.settings:
         scheme, _, n = item.partition(":")
-        if scheme not in ro.SERVO_SCHEMES or not n.isdigit() or int(n) < 1:
+        if scheme not in lp.SERVO_SCHEMES or not n.isdigit() or int(n) < 1:
             ap.error(f"--settings: {item!r} must read SCHEME:SUBSTEPS, SCHEME one of "
-                     f"{', '.join(ro.SERVO_SCHEMES)}")  # fmt: skip
+                     f"{', '.join(lp.SERVO_SCHEMES)}")  # fmt: skip
         parsed.append((scheme, int(n)))
     a.settings = parsed
     return a
 
 
 def _batch(robot, n: int):
-    p = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
+    p = lp.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
     return jax.tree.map(lambda x: np.stack([x] * n), p), jax.vmap(jax.random.key)(np.arange(n))
 
 
-def time_c(robot, settings, trials: int, workers: int) -> dict:
-    n = trials * workers
+def time_engine(name: str, robot, settings, n: int, **options) -> dict:
+    """Wall seconds of ``n`` trials on engine ``name``, timed on a second call with the same
+    batch: the first compiles (MJX: its program; the C engine: the controllers, once per batch
+    shape), and its time is ``first_s``."""
+    engine = engines.get(name)
     params, keys = _batch(robot, n)
-    # Warm-up with the timed batch: the controllers compile once per batch shape.
-    cengine.run_trials(robot, settings, params, keys, workers=workers)
     t0 = time.perf_counter()
-    cengine.run_trials(robot, settings, params, keys, workers=workers)
-    wall = time.perf_counter() - t0
-    return {"wall_s": wall, "trials": n, "s_per_trial_core": wall * workers / n}
+    engine.run_trials(robot, settings, params, keys, **options)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    engine.run_trials(robot, settings, params, keys, **options)
+    return {"wall_s": time.perf_counter() - t0, "trials": n, "first_s": first}
+
+
+def time_c(robot, settings, trials: int, workers: int) -> dict:
+    t = time_engine("c", robot, settings, trials * workers, workers=workers)
+    return t | {"s_per_trial_core": t["wall_s"] * workers / t["trials"]}
 
 
 def time_mjx(robot, settings, batch: int) -> dict:
-    run = jax.jit(jax.vmap(ro.make_rollout(robot, settings)))
-    params, keys = _batch(robot, batch)
-    t0 = time.perf_counter()
-    jax.block_until_ready(run(params, keys))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(run(params, keys))
-    wall = time.perf_counter() - t0
-    return {"wall_s": wall, "trials": batch, "s_per_trial": wall / batch, "compile_s": compile_s}
+    t = time_engine("mjx", robot, settings, batch)
+    return t | {"s_per_trial": t["wall_s"] / batch, "compile_s": t["first_s"]}
 
 
 def main(argv=None) -> int:
@@ -95,7 +99,7 @@ def main(argv=None) -> int:
     for n_legs in a.robots:
         robot = robots.load_robot(n_legs)
         for scheme, substeps in a.settings:
-            settings = ro.Settings(seconds=a.seconds, substeps=substeps, servo_scheme=scheme)
+            settings = lp.Settings(seconds=a.seconds, substeps=substeps, servo_scheme=scheme)
             scale = TRIAL_S / a.seconds
             row = {"robot": n_legs, "scheme": scheme, "substeps": substeps}
             if "c" in a.engines:

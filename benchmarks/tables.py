@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from benchmarks.c_engine import AGREEMENT_ATOL, COMPARED
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
 
 
 def with_speedups(result: dict) -> None:
@@ -62,7 +62,7 @@ def _json_default(x):
 # --- Printing ---------------------------------------------------------------------------------
 
 
-def print_header(env: dict, settings: rl.Settings, plan: dict) -> None:
+def print_header(env: dict, settings: lp.Settings, plan: dict) -> None:
     print(
         f"device: {env['device_kind']} ({env['platform']}, {env['n_devices']} device(s)) | "
         f"jax {env['jax']} jaxlib {env['jaxlib']} | mujoco {env['mujoco']} mjx "

@@ -16,14 +16,14 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
 
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """A named change of the benchmarked program, for the optimization study (``--variant``).
 
-    settings: (field, value) overrides of :class:`mjx_legs.core.rollout.Settings`;
+    settings: (field, value) overrides of :class:`mjx_legs.core.loop.Settings`;
     precision: ``jax.default_matmul_precision`` while tracing (None: JAX's default);
     options: (name, value) XLA compile options over the run's base options (``base_options``);
     stage: "closed-loop" (the full trial), "physics" (``physics_rollout``: the same MJX steps
@@ -38,7 +38,7 @@ class Variant:
     options: tuple[tuple[str, object], ...] = ()
     stage: str = "closed-loop"
 
-    def apply(self, settings: rl.Settings) -> rl.Settings:
+    def apply(self, settings: lp.Settings) -> lp.Settings:
         return dataclasses.replace(settings, **dict(self.settings))
 
 
@@ -54,7 +54,7 @@ OPEN_LOOP_HZ = 1.4
 # jitter). The trials must differ: a vmapped computation that does not depend on the batched
 # input is not batched at all, and identical trials would time batch 1 instead of batch B.
 OPEN_LOOP_JITTER = 0.02
-SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(rl.Settings))
+SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(lp.Settings))
 
 
 def _value(text: str):
@@ -112,7 +112,7 @@ def base_options(platform: str, deterministic: bool = True) -> tuple[tuple[str, 
     return (("xla_gpu_deterministic_ops", True),) if platform == "gpu" and deterministic else ()
 
 
-def physics_rollout(robot, settings: rl.Settings):
+def physics_rollout(robot, settings: lp.Settings):
     """``run(params, key) -> root positions (n_ticks, 3)``: MJX physics alone, for profiling.
 
     The same model, substeps and tick loop as :func:`mjx_legs.core.rollout.make_rollout`, driven by
@@ -122,7 +122,7 @@ def physics_rollout(robot, settings: rl.Settings):
     """
     if settings.physics != "jax":
         raise ValueError(f"stage=physics times MJX's JAX physics, not physics={settings.physics}")
-    mx = mjx.put_model(rl.physics_model(robot, settings), device=jax.local_devices()[0])
+    mx = mjx.put_model(lp.physics_model(robot, settings), device=jax.local_devices()[0])
     act = jnp.asarray(robot.leg_actuators).reshape(-1)
     stand = jnp.asarray(robot.stand_qpos, jnp.float32)[jnp.asarray(robot.leg_qpos_adr)]
     stand = stand.reshape(-1)

@@ -46,7 +46,9 @@ from mujoco import mjx
 from benchmarks import harness
 from benchmarks.c_engine import first_disagreement
 from benchmarks.variants import base_options
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
+from mjx_legs.core import servo as sv
+from mjx_legs.core import warp_physics
 
 FRICTIONS = (0.9, 1.0, 1.1)
 PHYSICS = ("jax", "warp")
@@ -61,7 +63,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="batch sizes for all robots (1024,4096) or one robot (20=1024,4096); repeatable",
     )
     ap.add_argument("--seconds", type=float, default=0.5, help="simulated s per trial")
-    ap.add_argument("--substeps", type=int, default=rl.Settings.substeps)
+    ap.add_argument("--substeps", type=int, default=lp.Settings.substeps)
     ap.add_argument("--pos-tol", type=float, default=1e-3, help="[m] root position")
     ap.add_argument("--o-tol", type=float, default=1e-2, help="CPG outputs")
     ap.add_argument("--stats-batch", type=int, default=1024, help="0: no solver statistics")
@@ -107,10 +109,10 @@ def _option(text: str) -> tuple[str, object]:
 # --- Agreement ----------------------------------------------------------------------------------
 
 
-def agreement(n_legs: int, settings: rl.Settings, batch: int, options, a) -> dict:
+def agreement(n_legs: int, settings: lp.Settings, batch: int, options, a) -> dict:
     """Warp against JAX on the same ``batch``-trial programs, noise off (module docstring)."""
     robot = harness.bench_robot(n_legs)
-    p = rl.default_params(robot, noise_std=0.0)
+    p = lp.default_params(robot, noise_std=0.0)
     params = harness.batched(p, batch)
     fr = np.resize(np.asarray(FRICTIONS, np.float32), batch)
     params = dataclasses.replace(params, friction=jnp.asarray(fr))
@@ -154,23 +156,23 @@ def agreement(n_legs: int, settings: rl.Settings, batch: int, options, a) -> dic
 # --- Solver and contact statistics ---------------------------------------------------------------
 
 
-def stats_program(n_legs: int, settings: rl.Settings, physics: str, batch: int):
+def stats_program(n_legs: int, settings: lp.Settings, physics: str, batch: int):
     """``run(params, keys) -> per-step statistics``: the closed loop of ``make_rollout`` (same
     model, servo law, sensing and controllers), stepping a batched Data itself so that every
     physics step's solver iterations and contact counts can be read."""
     robot = harness.bench_robot(n_legs)
-    m = rl.physics_model(robot, settings)
+    m = lp.physics_model(robot, settings)
     mx = mjx.put_model(m, impl=physics)
     if physics == "warp":
         from mujoco.mjx.third_party.mujoco_warp import OverflowType
 
-        warn = int(OverflowType.ALL) & ~rl.WARP_SOLVER_LIMIT_FLAGS
+        warn = int(OverflowType.ALL) & ~warp_physics.WARP_SOLVER_LIMIT_FLAGS
         mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=warn)))
-        ncon, nefc = rl.warp_capacity(m)
+        ncon, nefc = warp_physics.warp_capacity(m)
         d0 = mjx.make_data(m, impl="warp", naconmax=batch * ncon, njmax=nefc)
     else:
         d0 = mjx.make_data(mx)
-    loop = rl.make_loop(robot, settings)
+    loop = lp.make_loop(robot, settings)
     servo = jax.tree.map(lambda x: jnp.asarray(x[0]), loop.servos)
     ranges = jnp.asarray(loop.ranges, jnp.float32)
     span = ranges[:, 1] - ranges[:, 0]
@@ -178,7 +180,7 @@ def stats_program(n_legs: int, settings: rl.Settings, physics: str, batch: int):
     act, touch = jnp.asarray(robot.leg_actuators), jnp.asarray(robot.touch_adr)
     implicit = settings.servo_scheme == "implicit"
     torque = jax.vmap(
-        lambda tg, q, qd: rl.servo_torque(tg, q, qd, span, servo, implicit), in_axes=(0, 0, 0)
+        lambda tg, q, qd: sv.servo_torque(tg, q, qd, span, servo, implicit), in_axes=(0, 0, 0)
     )
     step = jax.vmap(mjx.step, in_axes=(None, 0))
     control = jax.vmap(loop.control, in_axes=(0, 0, None, 0, 0))
@@ -211,7 +213,7 @@ def stats_program(n_legs: int, settings: rl.Settings, physics: str, batch: int):
     return run, meta
 
 
-def stats_row(n_legs: int, settings: rl.Settings, physics: str, batch: int, options) -> dict:
+def stats_row(n_legs: int, settings: lp.Settings, physics: str, batch: int, options) -> dict:
     run, meta = stats_program(n_legs, settings, physics, batch)
     robot = harness.bench_robot(n_legs)
     args = harness.call_args(robot, batch)
@@ -238,13 +240,13 @@ def stats_row(n_legs: int, settings: rl.Settings, physics: str, batch: int, opti
 def main(argv=None) -> dict:
     a = parse_args(argv)
     t_start = time.perf_counter()
-    rl.require_warp()
+    warp_physics.require_warp()
     env = harness.environment()
     import importlib.metadata
 
     env["warp_lang"] = importlib.metadata.version("warp-lang")
     opts = base_options(env["platform"])
-    settings = rl.Settings(seconds=a.seconds, substeps=a.substeps)
+    settings = lp.Settings(seconds=a.seconds, substeps=a.substeps)
     plan = batch_plan(a.batches, a.robots)
     extra = tuple(_option(o) for o in a.option)
     result = dict(env=env, args=vars(a), settings=dataclasses.asdict(settings), base_options=opts)

@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from mjx_legs.analysis import summary
-from mjx_legs.core import cengine, gaits, robots
+from mjx_legs.core import engines, gaits, robots
 from mjx_legs.presentation import plots, report, video
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, presets, schema
@@ -51,25 +51,30 @@ def _add_walk(sub):
 
 def walk(args) -> int:
     """``mjx-legs walk``: the trials of the one-group study of the options
-    (options.trial_study) on each of its robots, run by the study program (compile.program)."""
+    (options.trial_study) on each of its robots, run as the study runner runs them: by the
+    study program (compile.program), or by an engine without one (the C engine) through its
+    run_trials (compile.run_trials_engine)."""
     study = options.trial_study(args)  # every check happens before jax compiles anything
     settings = study.settings()
+    engine = engines.get(study.engine)
     devices = jax.local_devices()[:1]
+    where = f"{engine.label} on {engine.hardware(devices)[1]}"
     args.out.mkdir(parents=True, exist_ok=True)
     g = study.groups[0]
     for n in study.robots:
         table = tb.expand(study, n)
         robot = robots.load_set(n, table.variants)
         t0 = time.perf_counter()
-        if study.engine == "c":  # MuJoCo's C engine: nothing to compile but the controllers
-            t_compile, where = 0.0, f"the C engine, {cengine.host_cores()} host cores"
-            out = cp.run_trials_c(robot, settings, table, table.trial, series=table.trial)
-        else:
+        if engine.study_program:
             plan = pl.make_plan(robot, settings, len(table), devices)
             exe = cp.compile_program(robot, settings, table, plan.tile, devices, "device")
-            t_compile, where = time.perf_counter() - t0, f"MJX on {devices[0].device_kind}"
+            t_compile = time.perf_counter() - t0
             t0 = time.perf_counter()
             out = cp.run_trials(exe, table, table.trial, plan, devices, series=table.trial)
+        else:  # e.g. MuJoCo's C engine: nothing to compile but the controllers
+            t_compile = 0.0
+            out = cp.run_trials_engine(engine, robot, settings, table, table.trial,
+                                       series=table.trial)  # fmt: skip
         t_run = time.perf_counter() - t0
         steps = len(table) * settings.n_ticks * settings.substeps
         names = robot.leg_names

@@ -44,6 +44,8 @@ DEFAULT_SCHEMES = ("implicit:8,16,32,64", "explicit:32,64,128")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    from mjx_legs.core import engines
+
     ap = argparse.ArgumentParser(prog="sweeps/convergence.py", description=__doc__.split("\n")[0])
     ap.add_argument("--robots", default="4,6", help="leg counts, e.g. 4,6,8,20")
     ap.add_argument("--model", default=None, help="model name (default: the default model)")
@@ -54,7 +56,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--trials", type=int, default=32)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--engine", choices=("c", "mjx"), default="c")
+    ap.add_argument("--engine", choices=engines.ENGINES, default="c")
     ap.add_argument("--workers", type=int, default=None, help="C engine processes (default: cores)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/convergence"))
     ap.add_argument("--table", type=pathlib.Path, default=None, help="write the table here")
@@ -67,8 +69,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a.table_sets_arg = a.table_sets
     a.robots = [int(x) for x in str(a.robots).split(",") if x.strip()]
     a.cells = []
+    from mjx_legs.core import loop as lp
     from mjx_legs.core import robots as rb
-    from mjx_legs.core import rollout as ro
 
     for r in a.robots:
         try:
@@ -77,9 +79,9 @@ def parse_args(argv=None) -> argparse.Namespace:
             ap.error(f"--robots: {e}")
     for item in a.schemes:
         scheme, _, subs = item.partition(":")
-        if scheme not in ro.SERVO_SCHEMES:
+        if scheme not in lp.SERVO_SCHEMES:
             ap.error(f"--schemes: unknown scheme {scheme!r} in {item!r}; allowed: "
-                     f"{', '.join(ro.SERVO_SCHEMES)}")  # fmt: skip
+                     f"{', '.join(lp.SERVO_SCHEMES)}")  # fmt: skip
         try:
             steps = [int(x) for x in subs.split(",")]
         except ValueError:
@@ -87,6 +89,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         if not steps or min(steps) < 1:
             ap.error(f"--schemes: {item!r} needs substeps >= 1")
         a.cells += [(scheme, n) for n in sorted(set(steps))]
+    if a.workers is not None and "workers" not in engines.get(a.engine).options:
+        ap.error(f"--workers: the {a.engine} engine runs no worker processes")
     if a.trials < 2:
         ap.error(f"--trials must be >= 2, got {a.trials}")
     if not (a.seconds > 6):
@@ -102,7 +106,8 @@ def run_cell(a, n_legs: int, model: str, scheme: str, substeps: int) -> dict:
     """Run one cell; returns its per-trial metrics (numpy) and timing."""
     import jax
 
-    from mjx_legs.core import cengine, robots, rollout
+    from mjx_legs.core import engines, robots
+    from mjx_legs.core.loop import Settings
     from mjx_legs.study import presets, provenance, table
     from mjx_legs.study.spec import Group
 
@@ -113,15 +118,12 @@ def run_cell(a, n_legs: int, model: str, scheme: str, substeps: int) -> dict:
     robot = robots.load_set(n_legs, rows.variants)
     params = jax.tree.map(np.asarray, rows.params())
     keys = provenance.trial_keys(a.seed, rows.trial)
-    settings = rollout.Settings(seconds=a.seconds, substeps=substeps, servo_scheme=scheme)
+    settings = Settings(seconds=a.seconds, substeps=substeps, servo_scheme=scheme)
     t0 = time.perf_counter()
-    if a.engine == "c":
-        record = cengine.run_trials(robot, settings, params, keys, workers=a.workers)
-    else:
-        run = jax.jit(jax.vmap(rollout.make_rollout(robot, settings)))
-        record = jax.tree.map(np.asarray, run(params, keys))
+    engine = engines.get(a.engine)
+    record = engine.run_trials(robot, settings, params, keys, workers=a.workers)
     wall = time.perf_counter() - t0
-    m = cengine.record_metrics(settings)(record, params.disabled, params.amputation_time)
+    m = engines.record_metrics(settings)(record, params.disabled, params.amputation_time)
     m = {k: np.asarray(v) for k, v in m.items()}
     keep = int(round(DIAGRAM_S * 27))
     end = slice(-int(round(3.0 * 27)), None)

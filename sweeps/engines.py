@@ -26,11 +26,10 @@ if __package__ in (None, ""):  # run as a script: python sweeps/engines.py
 
 from mjx_legs.analysis import engines as en
 from mjx_legs.core import robots
+from mjx_legs.core.engines import ENGINES  # the two engines compared: mjx, c
 from mjx_legs.study import presets, store, validation
 from mjx_legs.study import run as runner
 from mjx_legs.study import spec as st
-
-ENGINES = ("mjx", "c")
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -33,7 +33,7 @@ import numpy as np
 
 from mjx_legs.analysis import fidelity as cells_table
 from mjx_legs.analysis import phases, turning
-from mjx_legs.core import cengine, robots
+from mjx_legs.core import engines, robots
 from mjx_legs.presentation import turning as figures
 from mjx_legs.study import presets, provenance, store
 from mjx_legs.study import run as runner
@@ -58,7 +58,7 @@ def mechanism(n_legs: int, trials: int, out: pathlib.Path) -> pathlib.Path:
     rset = robots.load_set(n_legs, table.bodies)
     settings = dataclasses.replace(study.settings(), record_qpos=True)
     t0 = time.perf_counter()
-    record = cengine.run_trials(rset, settings, params, keys)
+    record = engines.get(study.engine).run_trials(rset, settings, params, keys)
     print(
         f"{n_legs} legs: {trials} trials with joint positions in {time.perf_counter() - t0:.0f} s"
     )

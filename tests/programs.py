@@ -28,7 +28,7 @@ import xarray as xr
 
 from mjx_legs.core import bodies, robots
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import loop as lp
 from mjx_legs.core import sensing as sn
 from mjx_legs.core.trial import make_trial
 from mjx_legs.study import run as runner
@@ -86,7 +86,7 @@ def engine_reference(tmp_path_factory) -> xr.Dataset:
 # --- The closed loop on 6 legs ----------------------------------------------------------------
 
 LOOP_LEGS = 6
-LOOP_SETTINGS = ro.Settings(seconds=30.0, record_qpos=True)
+LOOP_SETTINGS = lp.Settings(seconds=30.0, record_qpos=True)
 LOOP_BODIES = (bodies.DEFAULT_BODY, "as_written")
 T_AMP = 15.0  # [s] amputation time of the "lift" and "fix" rows
 
@@ -95,26 +95,26 @@ def loop_robot() -> robots.RobotSet:
     return robots.load_set(LOOP_LEGS, LOOP_BODIES)
 
 
-def loop_rows(robot) -> dict[str, tuple[ro.TrialParams, jax.Array]]:
+def loop_rows(robot) -> dict[str, tuple[lp.TrialParams, jax.Array]]:
     """{name: (params, key)} of the shared batch."""
     n = robot.n_legs
     lift, fix = np.zeros(n), np.zeros(n)
     lift[list(robots.parse_legs("L1,R2", n))] = 1
     fix[list(robots.parse_legs("L3", n))] = 1
     named = {
-        "adaptive": ro.default_params(robot),
-        "none": ro.default_params(robot, controller=ctl.mode_params("none")),
-        "lift": ro.default_params(robot, disabled=lift, amputation_time=T_AMP),
-        "fix": ro.default_params(
-            robot, disabled=fix, amputation_time=T_AMP, amputation_mode=ro.AmputationMode.FIX
+        "adaptive": lp.default_params(robot),
+        "none": lp.default_params(robot, controller=ctl.mode_params("none")),
+        "lift": lp.default_params(robot, disabled=lift, amputation_time=T_AMP),
+        "fix": lp.default_params(
+            robot, disabled=fix, amputation_time=T_AMP, amputation_mode=lp.AmputationMode.FIX
         ),
-        "as_written": ro.default_params(robot, body=1.0, sensing=sn.AS_WRITTEN),
+        "as_written": lp.default_params(robot, body=1.0, sensing=sn.AS_WRITTEN),
     }
     keys = list(jax.random.split(jax.random.key(0), len(named)))
     return {name: (p, k) for (name, p), k in zip(named.items(), keys, strict=True)}
 
 
-def run_rows(robot, settings, rows) -> dict[str, tuple[ro.Record, dict[str, np.ndarray]]]:
+def run_rows(robot, settings, rows) -> dict[str, tuple[lp.Record, dict[str, np.ndarray]]]:
     """Run ``rows`` through one jit(vmap(make_trial)): {name: (record, metrics)} as numpy."""
     params = jax.tree.map(lambda *x: jnp.stack(x), *(p for p, _ in rows.values()))
     keys = jnp.stack([k for _, k in rows.values()])
@@ -145,7 +145,7 @@ BENCH_LEGS = 4
 # 10 ticks: round(0.37 s x 27 Hz) = 10 = c_engine.CHECK_TICKS, so the smoke run's batch-1
 # program is the one the C-engine agreement check needs.
 BENCH_SECONDS = 0.37
-BENCH_SETTINGS = ro.Settings(seconds=BENCH_SECONDS)
+BENCH_SETTINGS = lp.Settings(seconds=BENCH_SECONDS)
 
 
 @pytest.fixture(scope="session")

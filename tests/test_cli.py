@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mjx_legs import cli
-from mjx_legs.core import robots
+from mjx_legs.core import engines, robots
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options
@@ -108,7 +108,8 @@ def test_walk_on_the_c_engine_runs_the_c_engine(tmp_path, capsys):
     study = options.trial_study(parser.parse_args(argv))
     table = tb.expand(study, 4)
     rset = robots.load_set(4, table.variants)
-    ref = cp.run_trials_c(rset, study.settings(), table, table.trial, workers=1)
+    c = engines.get("c")
+    ref = cp.run_trials_engine(c, rset, study.settings(), table, table.trial, workers=1)
     assert got["walk_speed_end"] == pytest.approx(float(ref["m.walk_speed_end"][0]), rel=1e-5)
     assert got["heading_change_deg"] == pytest.approx(
         float(np.degrees(ref["m.heading_change"][0])), abs=1e-3

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_legs.core import loop as lp
 from mjx_legs.core import models, robots
-from mjx_legs.core import rollout as ro
 from mjx_legs.core.trial import make_trial
 
 N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
@@ -33,11 +33,11 @@ def runs():
     parsed = [models.resolve(m) for m in MODELS]
     bodies = tuple(m.body for m in parsed)
     rs = robots.load_set(N_LEGS, bodies)
-    settings = ro.Settings(seconds=SECONDS)
+    settings = lp.Settings(seconds=SECONDS)
     trial = make_trial(rs, settings)
 
     params = [
-        ro.default_params(
+        lp.default_params(
             rs, body=float(i), sensing=models.sensing_params(m.sensing), joint_jitter=0.02
         )
         for i, m in enumerate(parsed)

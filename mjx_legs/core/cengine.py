@@ -1,15 +1,16 @@
 """The closed loop on MuJoCo's C engine: the second engine of the same trials.
 
-:func:`run_trials` runs a batch of trials, given as the MJX rollout's inputs (batched
-:class:`mjx_legs.core.rollout.TrialParams` and one JAX key per trial), and returns the same
-:class:`mjx_legs.core.rollout.Record`, as numpy arrays. Only the physics differs:
+:func:`run_trials` runs a batch of trials, given as every engine takes them (batched
+:class:`mjx_legs.core.loop.TrialParams` and one JAX key per trial), and returns the same
+:class:`mjx_legs.core.loop.Record` as the MJX engine, as numpy arrays (the engine "c" of
+:mod:`mjx_legs.core.engines`). Only the physics differs:
 
-- physics: ``mujoco.mj_step`` in float64 on the model of :func:`rollout.physics_model` (same
+- physics: ``mujoco.mj_step`` in float64 on the model of :func:`loop.physics_model` (same
   timestep, solver, iterations and servo scheme), one ``MjData`` per trial, the trial's own
   friction; a velocity servo's torque is recomputed before every physics step from the joint
   state (the numpy twin :func:`mjx_legs.core.servo.np_servo_torque`), a position servo takes its
   target once per tick;
-- sensing and control: the very functions the MJX rollout traces (:func:`rollout.make_loop`),
+- sensing and control: the very functions the MJX rollout traces (:func:`loop.make_loop`),
   jitted on the host and vmapped over the trials of a worker, one call per tick; the initial
   pose and the sensor noise come from the same per-trial keys, so both engines draw the same
   numbers.
@@ -38,9 +39,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_legs.core import metrics
+from mjx_legs.core import loop as lp
 from mjx_legs.core import robots as rb
-from mjx_legs.core import rollout as ro
 from mjx_legs.core.servo import np_servo_torque
 
 C_JACOBIAN = "auto"
@@ -62,16 +62,16 @@ def chunk_bounds(n: int, k: int) -> list[tuple[int, int]]:
 
 def run_trials(
     robot: rb.Robot | rb.RobotSet,
-    settings: ro.Settings,
-    params: ro.TrialParams,
+    settings: lp.Settings,
+    params: lp.TrialParams,
     keys: jax.Array,
     workers: int | None = None,
-) -> ro.Record:
+) -> lp.Record:
     """Run N trials on the C engine: the MJX rollout's inputs in, its Record out (numpy).
 
     params: TrialParams with a leading trial axis N on every leaf; keys: (N,) JAX keys (typed
     keys or raw uint32 key data). workers: processes (default: one per core, at most N);
-    1 runs in this process. Returns a :class:`rollout.Record` of numpy arrays, (N, T, ...).
+    1 runs in this process. Returns a :class:`loop.Record` of numpy arrays, (N, T, ...).
     Variants of several segment layouts (kinematic trees) run one layout after the other.
     """
     params = jax.tree.map(np.asarray, params)
@@ -98,8 +98,8 @@ def run_trials(
 
 
 def _run_by_layout(
-    rset: rb.RobotSet, settings: ro.Settings, params, keys: np.ndarray, workers: int | None
-) -> ro.Record:
+    rset: rb.RobotSet, settings: lp.Settings, params, keys: np.ndarray, workers: int | None
+) -> lp.Record:
     """:func:`run_trials` of a set whose members differ in segment layout: the trials of each
     layout as one call on the members of that layout, the records put back in trial order."""
     if settings.record_qpos:
@@ -127,14 +127,6 @@ def _run_by_layout(
         return out
 
     return jax.tree.map(gather, *[r for _, r in parts])
-
-
-@functools.cache
-def record_metrics(settings: ro.Settings):
-    """``metrics(record, disabled, amputation_time)``: :func:`metrics.rollout_metrics` of a
-    batch of records of ``settings`` (leading axis N on every argument), jitted on the host."""
-    times = settings.record_times()
-    return jax.jit(jax.vmap(lambda r, d, t: metrics.rollout_metrics(r, times, d, t)))
 
 
 def _typed(keys) -> bool:
@@ -169,18 +161,18 @@ def _worker_xla_flags() -> str:
 
 
 @functools.cache
-def _controllers(rset: rb.RobotSet, settings: ro.Settings):
+def _controllers(rset: rb.RobotSet, settings: lp.Settings):
     """(loop, init, control): the loop's functions jitted and vmapped over trials, kept for
     later calls of this process (a new closure would compile again)."""
-    loop = ro.make_loop(rset, settings)
+    loop = lp.make_loop(rset, settings)
     init = jax.jit(jax.vmap(loop.init))
     control = jax.jit(jax.vmap(loop.control, in_axes=(0, 0, None, 0, 0)))
     return loop, init, control
 
 
 def _run_chunk(
-    rset: rb.RobotSet, settings: ro.Settings, params: ro.TrialParams, key_data: np.ndarray
-) -> ro.Record:
+    rset: rb.RobotSet, settings: lp.Settings, params: lp.TrialParams, key_data: np.ndarray
+) -> lp.Record:
     """The closed loop of one chunk of trials, in this process."""
     first = rset.members[0]
     n, n_legs = key_data.shape[0], first.n_legs
@@ -190,7 +182,7 @@ def _run_chunk(
     qpos0 = np.asarray(qpos0, np.float64)
 
     c_settings = dataclasses.replace(settings, jacobian=C_JACOBIAN)
-    base = [ro.physics_model(r, c_settings) for r in rset.members]
+    base = [lp.physics_model(r, c_settings) for r in rset.members]
     body = np.asarray(params.body).astype(int)
     models, datas = [], []
     for i in range(n):
@@ -269,4 +261,4 @@ def _run_chunk(
             if name not in frames:
                 frames[name] = np.zeros((n, T, *x.shape[1:]), x.dtype)
             frames[name][:, r] = x
-    return ro.Record(**out, **frames)
+    return lp.Record(**out, **frames)

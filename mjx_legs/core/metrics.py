@@ -523,7 +523,7 @@ def trial_metrics(
 
 
 def rollout_metrics(record, times: np.ndarray, disabled: jax.Array, amputation_time) -> dict:
-    """``trial_metrics`` of one :class:`mjx_legs.core.rollout.Record`.
+    """``trial_metrics`` of one :class:`mjx_legs.core.loop.Record`.
 
     times: (T,) [s] ``settings.record_times()`` (static); disabled: (L,) 1 for amputated legs;
     amputation_time: () [s]. A trial with no disabled leg counts as not amputated.

@@ -64,7 +64,7 @@ NEUTRAL_FTI = math.radians(64.0)
 
 FLOOR_FRICTION = 1.0
 # [s] written into the MJCF: the default physics step (27 Hz ticks of 64 substeps, the
-# converged setting of docs/model.md §4); rollout.Settings sets the one a rollout uses.
+# converged setting of docs/model.md §4); loop.Settings sets the one a rollout uses.
 TIMESTEP = 1.0 / (27 * 64)
 
 
@@ -190,7 +190,7 @@ def _segment_xml(lay: Layout, seg: int, parent: int | None, depth: int, body: Bo
 # velocity servos share one model structure. Position: ctrl = target angle, force = kp (ctrl -
 # angle). Velocity: ctrl = a torque the rollout computes every physics step (servo_torque),
 # its velocity gain included (the explicit scheme, docs/model.md §4; under the implicit one
-# rollout.physics_model moves the gain into the joints' damping).
+# loop.physics_model moves the gain into the joints' damping).
 VELOCITY_FORCE_RANGE = 1e4  # [N m] no clamp by MuJoCo: servo_torque applies the limit
 
 

@@ -14,25 +14,26 @@ from collections.abc import Callable
 
 import jax
 
+from mjx_legs.core import loop as lp
 from mjx_legs.core import metrics
 from mjx_legs.core import rollout as ro
 from mjx_legs.core.robots import Robot, RobotSet
 
 
 def make_trial(
-    robot: Robot | RobotSet, settings: ro.Settings, device: jax.Device | None = None
-) -> Callable[[ro.TrialParams, jax.Array], tuple[dict[str, jax.Array], ro.Record]]:
+    robot: Robot | RobotSet, settings: lp.Settings, device: jax.Device | None = None
+) -> Callable[[lp.TrialParams, jax.Array], tuple[dict[str, jax.Array], lp.Record]]:
     """``trial(params, key) -> (metrics, record)`` of one trial on ``robot`` under ``settings``.
 
     metrics: :func:`mjx_legs.core.metrics.rollout_metrics` of the record ({name: array});
-    record: the rollout's :class:`mjx_legs.core.rollout.Record`. ``device``: where the MJX
+    record: the rollout's :class:`mjx_legs.core.loop.Record`. ``device``: where the MJX
     model is placed (default: this process's first local device, as ``make_rollout``).
     Traceable, unbatched: vmap it over trials.
     """
     rollout = ro.make_rollout(robot, settings, device)
     times = settings.record_times()
 
-    def trial(params: ro.TrialParams, key: jax.Array):
+    def trial(params: lp.TrialParams, key: jax.Array):
         record = rollout(params, key)
         m = metrics.rollout_metrics(record, times, params.disabled, params.amputation_time)
         return m, record

@@ -41,9 +41,8 @@ import jax
 import mujoco
 import numpy as np
 
-from mjx_legs.core import cengine, robots
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import engines, robots
 from mjx_legs.core.robots import Robot
 from mjx_legs.study import options, presets, provenance, schema
 from mjx_legs.study import table as tb
@@ -523,12 +522,10 @@ def video(args) -> int:
     settings = dataclasses.replace(study.settings(), record_qpos=True)
     key = provenance.trial_keys(study.seed, table.trial[:1])[0]  # = walk's trial 0
     t0 = time.perf_counter()
-    if study.engine == "c":  # the same trial on MuJoCo's C engine, in this process
-        batch = jax.tree.map(lambda x: np.asarray(x)[None], params)
-        rec = jax.tree.map(lambda x: x[0], cengine.run_trials(robot, settings, batch, key[None], 1))
-    else:
-        rollout = jax.jit(ro.make_rollout(robot, settings))
-        rec = jax.tree.map(np.asarray, jax.block_until_ready(rollout(params, key)))
+    # A batch of one trial on the study's engine (the C engine runs one trial in this process).
+    batch = jax.tree.map(lambda x: np.asarray(x)[None], params)
+    record = engines.get(study.engine).run_trials(robot, settings, batch, key[None])
+    rec = jax.tree.map(lambda x: x[0], record)
     t_sim = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -7,6 +7,9 @@ Learner modes, rates, noise, amputation patterns and friction are traced, so one
 every group. :func:`compile_program` compiles it for one tile on each device ("device"
 placement) or over a 1-D ``"trials"`` mesh ("spmd"); executables are kept in this process and
 in :mod:`mjx_legs.study.executables`. :func:`run_trials` runs the rows of a chunk, tile by tile.
+An engine without study executables (the C engine: ``Engine.study_program`` false,
+:mod:`mjx_legs.core.engines`) runs a chunk's rows through its own ``run_trials`` instead, the
+metrics computed on the host (:func:`run_trials_engine`): the same chunk arrays.
 
 GPU determinism: :func:`request_deterministic_gpu` asks XLA for run-to-run deterministic
 kernels (``DETERMINISTIC_FLAG``) through ``XLA_FLAGS``, which XLA reads when its first backend
@@ -28,8 +31,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from mjx_legs.core import cengine, robots
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import engines, robots
+from mjx_legs.core import loop as lp
 from mjx_legs.core.trial import make_trial
 from mjx_legs.study import executables, provenance, store
 from mjx_legs.study.plan import Plan
@@ -70,7 +73,7 @@ def request_deterministic_gpu() -> bool:
 
 
 @functools.cache
-def program(robot: robots.Robot | robots.RobotSet, settings: ro.Settings):
+def program(robot: robots.Robot | robots.RobotSet, settings: lp.Settings):
     """``jit(vmap(trial))``: (TrialParams (n,), seed (n,), index (n,)) -> (metrics, Record).
 
     seed and index of each trial are its study's seed and its index in that study (the
@@ -78,7 +81,7 @@ def program(robot: robots.Robot | robots.RobotSet, settings: ro.Settings):
     """
     trial = make_trial(robot, settings)  # model on this process's first local device
 
-    def keyed(params: ro.TrialParams, seed, index):
+    def keyed(params: lp.TrialParams, seed, index):
         return trial(params, provenance.trial_key(seed, index))
 
     return jax.jit(jax.vmap(keyed))
@@ -206,21 +209,24 @@ def run_trials(
     return out
 
 
-def run_trials_c(
+def run_trials_engine(
+    engine: engines.Engine,
     robot,
-    settings: ro.Settings,
+    settings: lp.Settings,
     table: TrialTable,
     index: np.ndarray,
     series: np.ndarray | None = None,
     series_every: int = 1,
-    workers: int | None = None,
+    **options,
 ) -> dict[str, np.ndarray]:
-    """:func:`run_trials` on MuJoCo's C engine (:func:`mjx_legs.core.cengine.run_trials`):
-    the same rows, keys and metrics, the same chunk arrays."""
+    """:func:`run_trials` through ``engine.run_trials`` (:mod:`mjx_legs.core.engines`) and the
+    metrics on the host: the same rows, keys and metrics, the same chunk arrays. The path of
+    an engine without study executables (``engine.study_program`` false: the C engine);
+    ``options`` are the engine's (the C engine's ``workers``)."""
     params, seed, trial = _args(table, index)
     keys = jax.vmap(provenance.trial_key)(seed, trial)
-    record = cengine.run_trials(robot, settings, params, keys, workers=workers)
-    metrics = cengine.record_metrics(settings)
+    record = engine.run_trials(robot, settings, params, keys, **options)
+    metrics = engines.record_metrics(settings)
     m = jax.device_get(metrics(record, params.disabled, params.amputation_time))
     out = {"trial": index.astype(np.int64)}
     out |= {f"m.{k}": np.asarray(v) for k, v in m.items()}

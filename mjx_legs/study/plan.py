@@ -31,8 +31,8 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
+from mjx_legs.core import loop as lp
 from mjx_legs.core import metrics, robots
-from mjx_legs.core import rollout as ro
 from mjx_legs.study.schema import StudyError, is_int
 
 # A batch of 1 compiles to a different program (different bits) than batches 2..7 on CPU.
@@ -57,29 +57,29 @@ PHYSICS_COPIES = 4
 # --- Memory and tile --------------------------------------------------------------------------
 
 
-def record_bytes(n_legs: int, settings: ro.Settings, nq: int = 0) -> int:
+def record_bytes(n_legs: int, settings: lp.Settings, nq: int = 0) -> int:
     """[bytes] one trial's Record: 5 + 8 L float32 and 2 L bool per record."""
     per = 4 * (5 + 8 * n_legs) + 2 * n_legs + (4 * nq if settings.record_qpos else 0)
     return settings.n_records * per
 
 
-def metrics_bytes(n_legs: int, settings: ro.Settings) -> int:
+def metrics_bytes(n_legs: int, settings: lp.Settings) -> int:
     """[bytes] metric temporaries of one trial: phasor arrays and the lock test's window."""
     window = metrics.window_records(settings.record_dt)
     return 8 * (METRIC_COPIES * settings.n_records * n_legs + WINDOW_COPIES * window * n_legs**2)
 
 
 @functools.cache
-def data_bytes(robot: robots.Robot | robots.RobotSet, settings: ro.Settings) -> int:
+def data_bytes(robot: robots.Robot | robots.RobotSet, settings: lp.Settings) -> int:
     """[bytes] one mjx.Data of the robot (shapes only, nothing is allocated)."""
     from mujoco import mjx
 
-    m = ro.physics_model(robots.robot_set(robot).members[0], settings)
+    m = lp.physics_model(robots.robot_set(robot).members[0], settings)
     shapes = jax.eval_shape(lambda: mjx.make_data(m))
     return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
 
 
-def bytes_per_trial(robot: robots.Robot | robots.RobotSet, settings: ro.Settings) -> int:
+def bytes_per_trial(robot: robots.Robot | robots.RobotSet, settings: lp.Settings) -> int:
     """[bytes] estimated device memory of one trial in the program (module docstring)."""
     rec = record_bytes(robot.n_legs, settings, robot.mj_model.nq)
     return (
@@ -98,7 +98,7 @@ def device_budget(device) -> int:
 
 def choose_tile(
     robot: robots.Robot | robots.RobotSet,
-    settings: ro.Settings,
+    settings: lp.Settings,
     n_trials: int,
     device,
     memory_budget: int | None = None,
@@ -164,7 +164,7 @@ def check_option(name: str, value, lo: int = 1) -> None:
 
 def make_plan(
     robot: robots.Robot | robots.RobotSet,
-    settings: ro.Settings,
+    settings: lp.Settings,
     n_trials: int,
     devices: Sequence,
     chunk_size: int | None = None,

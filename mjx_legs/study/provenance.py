@@ -32,7 +32,7 @@ import jax
 import numpy as np
 
 import mjx_legs
-from mjx_legs.core import cengine, gaits, models, robots
+from mjx_legs.core import engines, gaits, models, robots
 from mjx_legs.study.spec import Study
 from mjx_legs.study.studyfile import to_json
 
@@ -40,11 +40,11 @@ if TYPE_CHECKING:
     from mjx_legs.study.plan import Plan
 
 # Modules of mjx_legs (dotted, from the package) whose source changes results: hashed into the
-# chunk key. The core layer (robot models, controller, sensing, closed loop, gait classes,
-# metrics, the trial) and the study modules that turn a study into trial parameters (the
-# parameters' declarations and defaults, the checks and readers of their values, the
-# validation, the study file, the amputation patterns and their random draws, the table of
-# trials).
+# chunk key. The core layer (robot models, controller, sensing, the shared loop, the engines
+# and their registry, gait classes, metrics, the trial) and the study modules that turn a
+# study into trial parameters (the parameters' declarations and defaults, the checks and
+# readers of their values, the validation, the study file, the amputation patterns and their
+# random draws, the table of trials).
 RESULT_MODULES = (
     "core.bodies",
     "core.mjcf",
@@ -52,11 +52,14 @@ RESULT_MODULES = (
     "core.robots",
     "core.controller",
     "core.sensing",
+    "core.loop",
     "core.rollout",
+    "core.warp_physics",
     "core.gaits",
     "core.metrics",
     "core.trial",
     "core.cengine",
+    "core.engines",
     "core.models",
     "study.schema",
     "study.values",
@@ -97,7 +100,7 @@ def trial_keys(seed: int, index) -> jax.Array:
 
 def source_hash(modules: Sequence[str]) -> str:
     """16 hex digits hashing the source of the mjx_legs ``modules`` (dotted names from the
-    package, e.g. ``"core.rollout"``)."""
+    package, e.g. ``"core.loop"``)."""
     pkg = pathlib.Path(mjx_legs.__file__).parent
     h = hashlib.sha256()
     for name in modules:
@@ -208,6 +211,7 @@ def git_commit() -> str:
 def metadata(study, robot, plan, devices, key, placement, deterministic=True) -> dict:
     """The global attributes of a results file (see :mod:`mjx_legs.study.store`)."""
     settings = study.settings()
+    platform, device_kind = engines.get(study.engine).hardware(devices)
     return {
         "study": to_json(study),
         "study_name": study.name,
@@ -222,11 +226,9 @@ def metadata(study, robot, plan, devices, key, placement, deterministic=True) ->
         "model_hash": robot.model_hash,
         **versions(),
         **physics_versions(settings),
-        # The C engine runs on the host's CPU whatever devices JAX has.
-        "platform": "cpu" if study.engine == "c" else devices[0].platform,
-        "device_kind": (
-            f"{cengine.host_cores()} host cores" if study.engine == "c" else devices[0].device_kind
-        ),
+        # Where the engine runs: the C engine on the host's CPU whatever devices JAX has.
+        "platform": platform,
+        "device_kind": device_kind,
         "n_devices": plan.n_devices * jax.process_count(),
         "n_processes": jax.process_count(),
         "chunk_size": plan.chunk_size,

@@ -9,6 +9,10 @@ Execution model
   metric of :func:`mjx_legs.core.metrics.trial_metrics` (:func:`mjx_legs.core.trial.make_trial`,
   :func:`mjx_legs.study.compile.program`), all in one XLA program. Learner modes,
   rates, noise, amputation patterns and friction are traced, so one program runs every group.
+- **Engines.** The study's ``engine`` (:mod:`mjx_legs.core.engines`): MJX runs that program;
+  an engine without study executables (``Engine.study_program`` false: the C engine) runs each
+  chunk's rows through its own ``run_trials``, the metrics on the host
+  (:func:`mjx_legs.study.compile.run_trials_engine`). Chunks, keys and files are the same.
 - **Tiles.** The program is compiled for ONE batch shape, ``tile`` trials on one device. Tiles
   are a fixed partition of the global trial indices (tile k = trials k*tile .. k*tile+tile-1;
   the study's last tile padded by repeating its last trial, the padding dropped), so which
@@ -83,8 +87,8 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from mjx_legs.core import robots
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import engines, robots
+from mjx_legs.core import loop as lp
 from mjx_legs.study import compile as cp
 from mjx_legs.study import plan as pl
 from mjx_legs.study import presets, provenance, schema, store, studyfile, validation
@@ -280,12 +284,12 @@ class _Run:
     timing: dict = dataclasses.field(default_factory=dict)
 
     @property
-    def settings(self) -> ro.Settings:
+    def settings(self) -> lp.Settings:
         return self.studies[0].settings()
 
     @property
-    def engine(self) -> str:
-        return self.studies[0].engine
+    def engine(self) -> engines.Engine:
+        return engines.get(self.studies[0].engine)
 
     def _state(self, job: _Job):
         """(robot, plan, run key, results paths, chunk dir, chunks this process must run)."""
@@ -312,7 +316,7 @@ class _Run:
     def compile(self, job: _Job) -> list | None:
         """The executables of this robot's program, or None when no chunk is left to run."""
         robot, plan, _, _, _, todo = self._state(job)
-        if self.engine == "c":  # no compiled program: the C engine steps the physics
+        if not self.engine.study_program:  # no compiled program: e.g. the C engine's physics
             return None
         return self._executables(robot, plan, job) if todo else None
 
@@ -347,18 +351,19 @@ class _Run:
             t0 = time.perf_counter()
             pending = self.pending.get(robot.n_legs)
             exe = pending.result() if pending is not None else None
-            if self.engine == "mjx":
+            if self.engine.study_program:
                 exe = exe or self._executables(robot, plan, job)
             waited = time.perf_counter() - t0
             bar.set_postfix_str(f"compiled (waited {waited:.0f} s)")
             done, t0 = 0, time.perf_counter()
             for c in todo:
                 index = plan.chunk(c)
-                if self.engine == "c":
-                    chunk = cp.run_trials_c(robot, self.settings, job.table, index, series, every)
-                else:
+                if self.engine.study_program:
                     chunk = cp.run_trials(exe, job.table, index, plan, self.devices,
                                           self.placement, series, every)  # fmt: skip
+                else:
+                    chunk = cp.run_trials_engine(self.engine, robot, self.settings, job.table,
+                                                 index, series, every)  # fmt: skip
                 store.write_chunk(store.chunk_path(cdir, c, key), chunk, key)
                 done += len(index)
                 bar.update(1)
@@ -369,9 +374,9 @@ class _Run:
             compile_wait_s=waited,
             run_s=time.perf_counter() - t0,
             chunks_run=len(todo),
-            program="c engine"
-            if self.engine == "c"
-            else cp.program_source(robot, self.settings, plan.tile, self.devices, self.placement),
+            program=cp.program_source(robot, self.settings, plan.tile, self.devices, self.placement)
+            if self.engine.study_program
+            else f"{self.engine.name} engine",
         )
 
     def assemble(self, robot, job: _Job, plan, key, cdir, finals) -> None:

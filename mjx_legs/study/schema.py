@@ -18,14 +18,14 @@ declarations:
 - per-trial columns: a field's ``columns`` are the :class:`mjx_legs.study.table.TrialTable`
   arrays that carry it per trial (the first holds its value, the others are derived from it),
   hence the store's coordinates; a column named after a field of
-  :class:`mjx_legs.core.rollout.TrialParams` or :class:`mjx_legs.core.controller.ControllerParams`
+  :class:`mjx_legs.core.loop.TrialParams` or :class:`mjx_legs.core.controller.ControllerParams`
   is that program input (``TrialTable.params``).
 
 Kinds (``kind``):
 
 - ``traced``: the value varies per trial inside the compiled program (an input of it); changing
   it never compiles anything.
-- ``static``: a compile-time setting (the rollout's :class:`mjx_legs.core.rollout.Settings`, or
+- ``static``: a compile-time setting (the rollout's :class:`mjx_legs.core.loop.Settings`, or
   the robot): changing it compiles a new program.
 - ``host``: used on the host only: which trials exist (trials, the amputation rule, the
   learner mode that the expansion turns into traced numbers), randomization ranges whose draws

@@ -31,8 +31,9 @@ import dataclasses
 from collections.abc import Mapping
 
 from mjx_legs.core import controller as ctl
+from mjx_legs.core import loop as lp
 from mjx_legs.core import models
-from mjx_legs.core import rollout as ro
+from mjx_legs.core.engines import ENGINES
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.schema import StudyError, param
 from mjx_legs.study.values import (
@@ -74,12 +75,10 @@ MODES = tuple(m.name.lower() for m in ctl.LearnerMode)  # adaptive, fixed, slow_
 # What a study is, for the report (mjx_legs.presentation.report) and the fidelity tables.
 STUDY_KINDS = ("intact", "amputation", "baselines", "sensitivity", "fidelity")
 AMPUTATION_KINDS = patterns.KINDS  # ("none", "random", "all"), or an explicit list of patterns
-AMPUTATION_MODES = ro.AmputationMode.NAMES  # ("lift", "fix")
+AMPUTATION_MODES = lp.AmputationMode.NAMES  # ("lift", "fix")
 RATE_FIELDS = ("a_slow", "a_fast", "b_slow", "b_fast")
 _CP = ctl.ControllerParams  # the model's learner values (docs/model.md §1) are the defaults
-_SETTINGS = ro.Settings  # ... and the rollout's settings
-# The engines a study can run on (mjx_legs.study.compile runs both).
-ENGINES = ("mjx", "c")
+_SETTINGS = lp.Settings  # ... and the closed loop's settings
 
 
 # --- Specification ----------------------------------------------------------------------------
@@ -140,7 +139,7 @@ class Group:
         "runs of the same robot, measured by the baselines sweep before it runs",
     )  # fmt: skip
     noise_std: float = param(
-        ro.TrialParams.noise_std, kind="traced", unit="1", lo=0.0,
+        lp.TrialParams.noise_std, kind="traced", unit="1", lo=0.0,
         label="foot-load noise std (normalized load)",
         formerly=("noise", "--noise"),
         help="std of the Gaussian noise on every normalized foot-load reading (the study: 0.1)",
@@ -224,12 +223,12 @@ class Study:
         "(MuJoCo's C engine on the host's cores, the controllers jitted on the host)",
     )  # fmt: skip
     physics: str = param(
-        _SETTINGS.physics, kind="static", unit="-", choices=ro.PHYSICS,
+        _SETTINGS.physics, kind="static", unit="-", choices=lp.PHYSICS,
         help="the mjx engine's physics step: jax (MJX's JAX physics) or warp (MuJoCo Warp's "
         "kernels through MJX, GPU; needs warp-lang, the 'warp' extra)",
     )  # fmt: skip
     servo_scheme: str = param(
-        _SETTINGS.servo_scheme, kind="static", unit="-", choices=ro.SERVO_SCHEMES,
+        _SETTINGS.servo_scheme, kind="static", unit="-", choices=lp.SERVO_SCHEMES,
         help="how a velocity servo's gain is integrated (docs/model.md §4): implicit (as joint "
         "damping) or explicit (in the torque; needs a small step)",
     )  # fmt: skip
@@ -269,12 +268,12 @@ class Study:
         help="keep every n-th record of the saved time series",
     )  # fmt: skip
 
-    def settings(self) -> ro.Settings:
+    def settings(self) -> lp.Settings:
         """The static rollout settings of this study (its static fields that are Settings')."""
-        names = {f.name for f in dataclasses.fields(ro.Settings)}
+        names = {f.name for f in dataclasses.fields(lp.Settings)}
         values = {n: getattr(self, n) for n, m in schema.fields(Study) if n in names}
         values["seconds"] = float(values["seconds"])
-        return ro.Settings(**values)
+        return lp.Settings(**values)
 
     def for_robot(self, n_legs: int) -> Study:
         """This study restricted to one robot, with per-robot alpha_fixed resolved to a number."""

@@ -14,7 +14,7 @@ broadcast to its trials, unless the expansion derives it (:func:`_derived`: rate
 learner mode, the friction draw, the amputation's ``disabled``/``pattern``/``n_amputated``, the
 model's ``body``/``sensing``/``pairs_per_segment``). The program's inputs
 (:meth:`TrialTable.params`) are the columns named after fields of
-:class:`mjx_legs.core.rollout.TrialParams` and :class:`mjx_legs.core.controller.ControllerParams`.
+:class:`mjx_legs.core.loop.TrialParams` and :class:`mjx_legs.core.controller.ControllerParams`.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ import jax
 import numpy as np
 
 from mjx_legs.core import controller as ctl
+from mjx_legs.core import loop as lp
 from mjx_legs.core import models, robots
-from mjx_legs.core import rollout as ro
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.spec import (
     AMPUTATION_MODES,
@@ -95,7 +95,7 @@ class _Rows:
     def _row_variants(self) -> list[tuple[str, int]]:
         return [(str(b), int(p)) for b, p in zip(self.body, self.pairs_per_segment, strict=True)]
 
-    def params(self, index: np.ndarray | None = None) -> ro.TrialParams:
+    def params(self, index: np.ndarray | None = None) -> lp.TrialParams:
         """Traced parameters of the rows ``index`` (all rows if None): float32 leaves (n,).
 
         Each TrialParams and ControllerParams field is the column of its name, except those
@@ -128,10 +128,10 @@ class _Rows:
             "amputation_time": f32(t.amputation_time),
             "amputation_mode": f32(np.where(amputated, mode, 0)),
         }
-        return ro.TrialParams(
+        return lp.TrialParams(
             **{
                 f.name: derived[f.name] if f.name in derived else f32(cols[f.name])
-                for f in dataclasses.fields(ro.TrialParams)
+                for f in dataclasses.fields(lp.TrialParams)
             }
         )
 

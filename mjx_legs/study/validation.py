@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from mjx_legs.core import models, robots
+from mjx_legs.core import engines, models, robots
 from mjx_legs.study import patterns, schema
 from mjx_legs.study.schema import Invalid, StudyError
 from mjx_legs.study.spec import Group, Study
@@ -41,8 +41,10 @@ def validate(study: Study, source: str = "<study>") -> Study:
     where = f"{source}: study"
     for name, _ in schema.fields(Study):
         check_value(where, Study, name, getattr(study, name))
-    if study.physics != "jax" and study.engine != "mjx":  # the C engine steps its own physics
-        fail(where, "physics", study.physics, f"'jax' with engine {study.engine!r}")
+    physics = engines.get(study.engine).physics  # the C engine steps its own physics
+    if study.physics not in physics:
+        allowed = " or ".join(repr(p) for p in physics)
+        fail(where, "physics", study.physics, f"{allowed} with engine {study.engine!r}")
     if not isinstance(study.groups, tuple | list) or not study.groups:
         fail(where, "groups", study.groups, "a non-empty tuple of Group")
     for i, g in enumerate(study.groups):
@@ -129,7 +131,7 @@ def layout_fits_robots(g: Group, study: Study, where: str) -> None:
 
 def one_layout_per_program(g: Group, study: Study, where: str) -> None:
     # Every group of a robot runs in one compiled MJX program, which holds one kinematic tree.
-    if study.engine != "mjx":
+    if engines.get(study.engine).mixed_layouts:
         return
     first = study.groups[0].model
     for n in study.robots:

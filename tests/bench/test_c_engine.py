@@ -10,7 +10,7 @@ import pytest
 from benchmarks import c_engine, harness
 from mjx_legs.core import cengine
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import rollout as rl
+from mjx_legs.core import loop as lp
 from tests.programs import BENCH_LEGS as LEGS
 from tests.programs import BENCH_SETTINGS as SETTINGS
 
@@ -53,12 +53,12 @@ def test_c_engine_records_do_not_depend_on_the_workers():
     process, with sensor noise on: every trial draws from its own key."""
     robot = harness.bench_robot(LEGS)
     settings = dataclasses.replace(SETTINGS, seconds=0.15)
-    params = harness.batched(rl.default_params(robot, joint_jitter=0.02), 3)
+    params = harness.batched(lp.default_params(robot, joint_jitter=0.02), 3)
     keys = harness.trial_keys(3)
     here = cengine.run_trials(robot, settings, params, keys, workers=1)
     for _ in range(2):  # the second call reuses the pool's workers and their controllers
         spread = cengine.run_trials(robot, settings, params, keys, workers=2)
-        for f in dataclasses.fields(rl.Record):
+        for f in dataclasses.fields(lp.Record):
             np.testing.assert_array_equal(
                 getattr(spread, f.name), getattr(here, f.name), err_msg=f.name
             )

@@ -1,7 +1,7 @@
 """mjx_legs.core.cengine: the closed loop on MuJoCo's C engine, against the MJX rollout.
 
 The C engine steps float64 physics and runs the MJX rollout's own sensing and control
-(``rollout.make_loop``), so with the same trial parameters and keys the two engines compute the
+(``loop.make_loop``), so with the same trial parameters and keys the two engines compute the
 same trial up to round-off, until contact chaos amplifies it. The MJX side is the session's
 engine program (tests/programs.py: ENGINE_STUDY on 4 legs), run here on the C engine through
 the study runner (``engine = "c"``): same table in, same store out.
@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from mjx_legs.core import cengine, models, robots
+from mjx_legs.core import loop as lp
 from mjx_legs.core import rollout as ro
 from mjx_legs.core import servo as sv
 from mjx_legs.study import schema, store, validation
@@ -60,8 +61,8 @@ def test_engines_agree_on_the_first_ticks(engine_reference, c_results):
 def test_results_do_not_depend_on_the_chunking():
     # a position and a velocity servo
     robot = robots.load_set(4, ("as_written", models.DEFAULT_MODEL))
-    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
-    p = ro.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
+    settings = lp.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
+    p = lp.default_params(robot, joint_jitter=0.02, yaw_jitter=0.05)
     params = jax.tree.map(lambda x: np.stack([x] * 3), p)
     params = dataclasses.replace(
         params, body=np.array([0, 1, 1], np.float32), friction=np.array([0.9, 1.0, 1.1])
@@ -79,13 +80,13 @@ def test_results_do_not_depend_on_the_chunking():
 
 def test_numpy_servo_matches_the_rollout_servo():
     body = robots.load_robot(4).spec
-    servo = ro.ServoParams.of(body)
+    servo = sv.ServoParams.of(body)
     rng = np.random.default_rng(0)
     target, q = rng.uniform(-1, 1, (2, 4, 3))
     qd = rng.uniform(-5, 5, (4, 3))
     span = np.array([2.4, 2.6, 1.9])
     for implicit in (True, False):
-        law = functools.partial(ro.servo_torque, implicit=implicit)
+        law = functools.partial(sv.servo_torque, implicit=implicit)
         want = jax.vmap(law, in_axes=(0, 0, 0, None, None))(target, q, qd, span, servo)
         got = sv.np_servo_torque(target, q, qd, span, jax.tree.map(np.asarray, servo), implicit)
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
@@ -140,8 +141,8 @@ def test_models_of_two_layouts_run_together():
     layouts = [models.resolve(m).pairs_per_segment for m in ("lab", "lab_pairs2")]
     mixed = robots.load_set(n, [("lab", p) for p in layouts])
     assert [r.n_segments for r in mixed.members] == [4, 2]
-    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
-    p = ro.default_params(mixed, joint_jitter=0.02, yaw_jitter=0.05)
+    settings = lp.Settings(seconds=0.2, substeps=8, servo_scheme="implicit")
+    p = lp.default_params(mixed, joint_jitter=0.02, yaw_jitter=0.05)
     params = jax.tree.map(lambda x: np.stack([x] * 3), p)
     params = dataclasses.replace(params, body=np.array([1, 0, 1], np.float32))
     keys = jax.vmap(jax.random.key)(np.arange(3))
@@ -166,8 +167,8 @@ def test_models_of_two_layouts_run_together():
 def test_ten_segments_of_one_pair_run_on_the_c_engine():
     robot = robots.load_robot(20, "lab", models.resolve("lab_pairs1").pairs_per_segment)
     assert (robot.n_segments, robot.pairs_per_segment) == (10, 1)
-    settings = ro.Settings(seconds=0.2, substeps=8, servo_scheme="implicit", record_qpos=True)
-    params = jax.tree.map(lambda x: x[None], ro.default_params(robot, joint_jitter=0.02))
+    settings = lp.Settings(seconds=0.2, substeps=8, servo_scheme="implicit", record_qpos=True)
+    params = jax.tree.map(lambda x: x[None], lp.default_params(robot, joint_jitter=0.02))
     record = cengine.run_trials(robot, settings, params, jax.random.key(0)[None], workers=1)
     assert np.all(np.isfinite(record.pos)) and np.all(record.up_z > 0.99)
     _legs_front_to_back(robot, record.qpos[0, -1])
@@ -176,4 +177,4 @@ def test_ten_segments_of_one_pair_run_on_the_c_engine():
 def test_one_mjx_program_refuses_two_layouts():
     mixed = robots.load_set(8, ["lab", ("lab", 2)])
     with pytest.raises(ValueError, match=r"one segment layout.*lab \(2 segments x 2 pairs\)"):
-        ro.make_rollout(mixed, ro.Settings(seconds=0.2))
+        ro.make_rollout(mixed, lp.Settings(seconds=0.2))

@@ -15,6 +15,7 @@ import pytest
 
 from mjx_legs.core import controller as ctl
 from mjx_legs.core import gaits, robots
+from mjx_legs.core import loop as lp
 from mjx_legs.core import rollout as ro
 from tests.programs import LOOP_LEGS, LOOP_SETTINGS, T_AMP
 
@@ -214,7 +215,7 @@ def test_disabled_legs_freeze(closed_loop, name, legs):
     q = rec.qpos[:, robot.members[0].leg_qpos_adr[idx]]  # (T, k, 3)
     settle = first + TICKS_PER_S  # one second for the servos to reach the posture
     if name == "lift":
-        want = ctl.command_to_angle(jnp.asarray(ro.LIFT_COMMAND), robot.members[0].joint_ranges)
+        want = ctl.command_to_angle(jnp.asarray(lp.LIFT_COMMAND), robot.members[0].joint_ranges)
         np.testing.assert_allclose(q[settle:], np.broadcast_to(want, q[settle:].shape), atol=0.1)
         # A lifted foot stays clear of the ground (it may brush it when the body rolls
         # toward the missing legs).
@@ -245,15 +246,15 @@ FORMED_TOL_S = 1.5  # [s] median gait-formed time (criterion: 1.0)
 
 
 def test_default_timestep():
-    assert ro.Settings.substeps == 64 and ro.Settings.servo_scheme == "explicit"
-    assert ro.Settings().timestep == pytest.approx(1 / (27 * 64))
+    assert lp.Settings.substeps == 64 and lp.Settings.servo_scheme == "explicit"
+    assert lp.Settings().timestep == pytest.approx(1 / (27 * 64))
 
 
 @pytest.fixture(scope="module")
 def default_and_fine():
     """Metrics of CONVERGENCE_TRIALS intact trials (the study's randomization) of the default
     6-legged robot on the C engine, at the default step and at half of it."""
-    from mjx_legs.core import cengine
+    from mjx_legs.core import engines
     from mjx_legs.study import presets, provenance
     from mjx_legs.study import table as tb
 
@@ -264,10 +265,10 @@ def default_and_fine():
     params = jax.tree.map(np.asarray, rows.params())
     keys = provenance.trial_keys(study.seed, rows.trial)
     out = []
-    for substeps in (ro.Settings.substeps, 2 * ro.Settings.substeps):
-        settings = ro.Settings(seconds=CONVERGENCE_SECONDS, substeps=substeps)
-        rec = cengine.run_trials(robot, settings, params, keys)
-        met = cengine.record_metrics(settings)(rec, params.disabled, params.amputation_time)
+    for substeps in (lp.Settings.substeps, 2 * lp.Settings.substeps):
+        settings = lp.Settings(seconds=CONVERGENCE_SECONDS, substeps=substeps)
+        rec = engines.get("c").run_trials(robot, settings, params, keys)
+        met = engines.record_metrics(settings)(rec, params.disabled, params.amputation_time)
         out.append(jax.tree.map(np.asarray, met))
     return out
 

@@ -10,60 +10,62 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_legs.core import robots
+from mjx_legs.core import loop as lp
+from mjx_legs.core import robots, warp_physics
 from mjx_legs.core import rollout as ro
 from mjx_legs.study import provenance, schema, validation
 from mjx_legs.study import spec as st
 
 needs_warp = pytest.mark.skipif(
-    not ro.warp_installed(), reason="warp-lang is not installed (pip install 'mjx_legs[warp]')"
+    not warp_physics.warp_installed(),
+    reason="warp-lang is not installed (pip install 'mjx_legs[warp]')",
 )
 # A short closed loop: 3 ticks of 8 substeps (MuJoCo Warp compiles its kernels on first use,
 # minutes on a CPU), 2 trials on different ground friction.
-SETTINGS = ro.Settings(seconds=3 / 27, substeps=8)
+SETTINGS = lp.Settings(seconds=3 / 27, substeps=8)
 
 
 def test_physics_is_a_checked_setting_of_the_study():
-    assert ro.Settings().physics == "jax"
+    assert lp.Settings().physics == "jax"
     with pytest.raises(ValueError, match="physics must be one of jax, warp"):
-        ro.Settings(physics="cuda")
+        lp.Settings(physics="cuda")
     study = st.Study(name="s", groups=(st.Group(name="g", trials=1),), physics="warp")
     assert validation.validate(study).settings().physics == "warp"
     with pytest.raises(schema.StudyError, match="physics = 'warp'.*engine 'c'"):
         validation.validate(dataclasses.replace(study, engine="c"))
-    assert provenance.physics_versions(ro.Settings()) == {}
+    assert provenance.physics_versions(lp.Settings()) == {}
 
 
 def test_warp_is_refused_before_compiling_without_warp_lang(monkeypatch):
-    monkeypatch.setattr(ro, "warp_installed", lambda: False)
+    monkeypatch.setattr(warp_physics, "warp_installed", lambda: False)
     with pytest.raises(RuntimeError, match=r"warp-lang.*mjx_legs\[warp\]"):
         ro.make_rollout(robots.load_robot(4), dataclasses.replace(SETTINGS, physics="warp"))
 
 
 def test_warp_capacity_is_what_the_jax_physics_allocates():
-    m = ro.physics_model(robots.load_robot(4), SETTINGS)
+    m = lp.physics_model(robots.load_robot(4), SETTINGS)
     # 4 feet (sphere-plane: 1 contact each) and 2 box segments (box-plane: 4 each); 4 pyramid
     # rows per contact and the 2 limited joints
-    assert ro.warp_capacity(m) == (12, 50)
+    assert warp_physics.warp_capacity(m) == (12, 50)
 
 
 @needs_warp
 def test_an_overflow_is_an_error_naming_the_trial():
-    ro._raise_on_warp_overflow(np.zeros(3, np.int32))
+    warp_physics._raise_on_warp_overflow(np.zeros(3, np.int32))
     with pytest.raises(RuntimeError, match=r"NARROWPHASE.*trial\(s\) \[1\] of this batch of 3"):
-        ro._raise_on_warp_overflow(np.array([0, 8, 0], np.int32))
+        warp_physics._raise_on_warp_overflow(np.array([0, 8, 0], np.int32))
 
 
 @needs_warp
 @pytest.mark.slow
 def test_warp_closed_loop_agrees_with_jax_on_the_first_ticks():
     robot = robots.load_robot(4)
-    p = ro.default_params(robot, noise_std=0.0)
+    p = lp.default_params(robot, noise_std=0.0)
     params = jax.tree.map(lambda x: np.stack([x, x]), p)
     params = dataclasses.replace(params, friction=np.asarray([0.9, 1.1], np.float32))
     keys = jax.vmap(jax.random.key)(np.arange(2))
     rec = {}
-    for physics in ro.PHYSICS:
+    for physics in lp.PHYSICS:
         rollout = ro.make_rollout(robot, dataclasses.replace(SETTINGS, physics=physics))
         rec[physics] = jax.device_get(jax.jit(jax.vmap(rollout))(params, keys))
     j, w = rec["jax"], rec["warp"]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import loop as lp
 from mjx_legs.study import plan as pl
 from tests.helpers import FakeDevice
 
@@ -23,7 +23,7 @@ def test_plan_tiles_are_aligned_to_global_trial_indices():
 def test_make_plan_rounds_chunks_to_whole_tiles():
     from mjx_legs.core import robots
 
-    r, s = robots.load_robot(4), ro.Settings(seconds=1.0)
+    r, s = robots.load_robot(4), lp.Settings(seconds=1.0)
     assert pl.make_plan(r, s, 9, [FakeDevice()], chunk_size=3, tile=2).chunk_size == 4
     assert pl.make_plan(r, s, 9, [FakeDevice()] * 3, tile=2).chunk_size == 6  # one call
     assert pl.make_plan(r, s, 9, [FakeDevice()], tile=4).tile == 4
@@ -32,7 +32,7 @@ def test_make_plan_rounds_chunks_to_whole_tiles():
 def test_tile_choice_is_a_power_of_two_within_bounds():
     from mjx_legs.core import robots
 
-    r, s = robots.load_robot(4), ro.Settings(seconds=30.0)
+    r, s = robots.load_robot(4), lp.Settings(seconds=30.0)
     assert pl.choose_tile(r, s, 1000, FakeDevice()) == pl.MAX_TILE["cpu"]
     assert pl.choose_tile(r, s, 5, FakeDevice()) == 8  # next power of two of a small study
     assert pl.choose_tile(r, s, 1, FakeDevice()) == pl.MIN_TILE

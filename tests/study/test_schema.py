@@ -15,7 +15,7 @@ import pytest
 
 from mjx_legs import cli
 from mjx_legs.core import controller as ctl
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import loop as lp
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, schema, store, studyfile, validation
 from mjx_legs.study import spec as st
@@ -154,7 +154,7 @@ def test_program_inputs_come_from_columns():
     controller = {f.name for f in dataclasses.fields(ctl.ControllerParams)}
     assert set(tb._CONSTANT_CONTROLLER_FIELDS) == controller - set(tb.COLUMNS)
     assert set(tb._CONSTANT_CONTROLLER_FIELDS) == {"gamma", "signed_error", "mi", "lift_sign"}
-    trial = {f.name for f in dataclasses.fields(ro.TrialParams)}
+    trial = {f.name for f in dataclasses.fields(lp.TrialParams)}
     derived = {"controller", "body", "sensing", "amputation_time", "amputation_mode"}
     assert trial - derived <= set(tb.COLUMNS)
     p = tb.expand(BASE, 4).params()

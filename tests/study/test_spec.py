@@ -5,7 +5,7 @@ compiled."""
 import numpy as np
 import pytest
 
-from mjx_legs.core import rollout as ro
+from mjx_legs.core import loop as lp
 from mjx_legs.study import run as runner
 from mjx_legs.study import schema, studyfile
 from mjx_legs.study import table as tb
@@ -43,7 +43,7 @@ def test_round_trip_through_dict_and_json():
     assert studyfile.loads(studyfile.to_json(s), fmt="json") == s
     t = studyfile.loads(GOOD)
     assert [g.name for g in t.groups] == ["intact", "amp"]
-    assert t.settings() == ro.Settings(seconds=2.0)
+    assert t.settings() == lp.Settings(seconds=2.0)
 
 
 def test_per_robot_alpha_table_and_for_robot():
