@@ -33,7 +33,7 @@ import numpy as np
 
 from mjx_legs.analysis import fidelity as cells_table
 from mjx_legs.analysis import phases, turning
-from mjx_legs.core import engines, robots
+from mjx_legs.core import engines, metrics, robots
 from mjx_legs.presentation import turning as figures
 from mjx_legs.study import presets, provenance, store
 from mjx_legs.study import run as runner
@@ -85,7 +85,7 @@ def mechanism(n_legs: int, trials: int, out: pathlib.Path) -> pathlib.Path:
         )  # fmt: skip
     arrays = {k: np.stack([w[k] for w in per_trial]) for k in per_trial[0]}
     arrays["heading_change"] = np.array(
-        [np.degrees(turning.unwrapped(np.asarray(y, float))[-1]) for y in record.yaw]
+        [np.degrees(metrics.unwrapped_heading(y)[-1]) for y in record.yaw]
     )
 
     def write(tmp):

@@ -43,6 +43,7 @@ import scipy.stats
 
 from mjx_legs.analysis import stats
 from mjx_legs.core import controller as ctl
+from mjx_legs.core import metrics
 
 WINDOW_S = 3.0  # [s] window length: about 4 CPG cycles, the metrics' steady-state window
 # Windows ending at or before this [s] are left out of the correlations: the legs are in phase
@@ -76,12 +77,6 @@ def tc_commands(o: np.ndarray) -> np.ndarray:
         prev = (1.0 - ctl.PSI_SMOOTHING) * o[k, :, 0] + ctl.PSI_SMOOTHING * prev
         psi[k] = prev
     return ctl.TC_GAIN * np.sin(ctl.TC_FREQ * psi)
-
-
-def unwrapped(yaw: np.ndarray) -> np.ndarray:
-    """(T,) heading [rad] relative to the first record, unwrapped (each step the short way)."""
-    step = np.angle(np.exp(1j * np.diff(yaw)))
-    return np.concatenate([[0.0], np.cumsum(step)])
 
 
 def bend_signs(joint_x: np.ndarray) -> np.ndarray:
@@ -129,7 +124,7 @@ def window_measures(
     left, right = slice(0, k), slice(k, n_legs)
     theta = _advancing_phase(o)
     z = np.exp(1j * (theta[:, left] - theta[:, right]))  # (T, k) contralateral phasors
-    heading = unwrapped(yaw)
+    heading = np.asarray(metrics.unwrapped_heading(yaw))
     amp = np.linalg.norm(o, axis=-1)
     cmd = tc_commands(o)
     on = contact.astype(float)
