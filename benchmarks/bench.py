@@ -287,8 +287,9 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         labels = {job(n, b): ("base", n, b) for n in robots for b in plan[n]}
         for v in variants:
             labels |= {job(n, vplan[n], v): (v.name, n, vplan[n]) for n in robots if n in vplan}
-        for ph in check_physics:
-            labels |= {check_job(n, ph): (f"check-{ph}", n, 1) for n in robots}
+        for ph in check_physics:  # the jax check may be the base program at batch 1
+            for n in robots:
+                labels.setdefault(check_job(n, ph), (f"check-{ph}", n, 1))
         labels |= {fit_job(n, b): ("fit", n, b) for n, b in fits.items()}
         result["compiled"] = []
 

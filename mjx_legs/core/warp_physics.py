@@ -78,6 +78,12 @@ def warp_capacity(m: mujoco.MjModel) -> tuple[int, int]:
     return d._impl.contact.dist.shape[0], d._impl.efc_J.shape[0]
 
 
+# WarpState's fields copied to and from MuJoCo Warp's Data: MuJoCo's state for these models,
+# then what the loop reads after a tick.
+_MUJOCO_STATE = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time")
+_LOOP_READS = ("sensordata", "xpos", "xmat")
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class WarpState:
@@ -152,26 +158,11 @@ def make_warp_tick(m: mujoco.MjModel, physics: Callable) -> Callable:
         return jax.tree.map(_staged, hosts[batch])
 
     def one(d0, model, state: WarpState, targets, servo) -> WarpState:
-        d = d0.replace(
-            qpos=state.qpos,
-            qvel=state.qvel,
-            act=state.act,
-            ctrl=state.ctrl,
-            qacc_warmstart=state.qacc_warmstart,
-            time=state.time,
-        )
+        d = d0.replace(**{f: getattr(state, f) for f in _MUJOCO_STATE})
         d = physics(model, d, targets, servo)
         lost = d._impl.overflow.astype(jnp.int32) & ~WARP_SOLVER_LIMIT_FLAGS
         return WarpState(
-            qpos=d.qpos,
-            qvel=d.qvel,
-            act=d.act,
-            ctrl=d.ctrl,
-            qacc_warmstart=d.qacc_warmstart,
-            time=d.time,
-            sensordata=d.sensordata,
-            xpos=d.xpos,
-            xmat=d.xmat,
+            **{f: getattr(d, f) for f in _MUJOCO_STATE + _LOOP_READS},
             overflow=state.overflow | lost,
         )
 
