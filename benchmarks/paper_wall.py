@@ -1,12 +1,13 @@
 """Wall time of the full paper study, cold and with a warm compilation cache.
 
-    python -m benchmarks.paper_wall --out results/paper_wall                 # 4 robots x 700
+    python -m benchmarks.paper_wall --out results/paper_wall                 # 4 robots, all kinds
+    python -m benchmarks.paper_wall --out DIR --physics warp --per-robot     # Warp, robots at once
     python -m benchmarks.paper_wall --out DIR --robots 4 --seconds 1 --tile 2  # a CPU check
-    python -m benchmarks.paper_wall --out DIR --baselines                    # then the baselines
 
-"The paper study" is model.md §5's intact (200 trials) and amputation (500 trials) studies on the
-4-, 6-, 8- and 20-legged robots, 30 s each: ``sweeps/paper.py --kinds intact,amputation``.
-This script runs that command twice, each time as a fresh process (interpreter start, imports,
+"The paper study" is model.md §5's intact (200 trials), amputation (500 trials) and baselines
+(5 x 200 trials) studies on the 4-, 6-, 8- and 20-legged robots, 30 s each:
+``sweeps/paper.py`` (``--kinds`` picks fewer: ``intact,amputation`` is the 4 x 700-trial core).
+This script runs that command twice, each time in fresh processes (interpreter start, imports,
 device start-up and writing the results files all count):
 
 1. **cold**: an empty JAX persistent compilation cache (``<out>/jax_cache``, deleted first),
@@ -16,10 +17,16 @@ device start-up and writing the results files all count):
    directory (so no finished chunk is reused: every trial runs again, only the compilation
    and tracing are saved).
 
+``--per-robot`` runs one ``sweeps/paper.py`` process per robot, all at once, each into its own
+directory ``<run>/legs<N>`` and, on a GPU, with an equal share of the card's memory
+(``XLA_PYTHON_CLIENT_MEM_FRACTION``): a run's wall time is then the slowest process's. It is the
+lever for a physics whose step is bound by latency rather than by the batch (BENCHMARKS.md,
+MuJoCo Warp), where one process leaves the card mostly idle.
+
 It then checks that the warm run's results are bit-identical to the cold run's (the cached
-executables are the same programs), and with ``--baselines`` runs the baselines study into the
-cold run's directory (its fixed alpha from those intact results; intact and amputation are
-found finished and reused). Prints a table last and writes ``<out>/paper_wall.json``.
+executables are the same programs). Prints a table last and writes ``<out>/paper_wall.json``:
+both runs' wall times, each process's timing file (``paper-timing.json``: calls, tiles) and
+what was timed: model, substeps, engine, physics and the card.
 """
 
 from __future__ import annotations
@@ -36,23 +43,48 @@ import time
 from mjx_legs.study import executables
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-CORE_KINDS = "intact,amputation"
+ALL_KINDS = "intact,amputation,baselines"
+# A GPU's memory shared by concurrent processes: each takes this fraction over their number
+# (XLA preallocates 75 % by default, so a second process would find none left).
+GPU_MEMORY_SHARE = 0.9
 
 
 def run_paper(
-    out: pathlib.Path, cache: pathlib.Path, kinds: str, extra: list[str], use_store: bool = True
+    out: pathlib.Path,
+    cache: pathlib.Path,
+    extra: list[str],
+    use_store: bool = True,
+    robots: list[str] | None = None,
 ) -> dict:
-    """Run sweeps/paper.py in a fresh process; returns its wall time [s] and its timing file."""
+    """Run sweeps/paper.py in fresh processes, at once: one with ``extra``, or one per robot
+    of ``robots`` (into ``out/legs<N>``). Returns the wall time [s] of all of them, each
+    process's own wall time and timing file (keyed by its robots)."""
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache), PYTHONUNBUFFERED="1")
     env[executables.ENV] = str(cache / executables.SUBDIR) if use_store else "off"
-    cmd = [sys.executable, str(ROOT / "sweeps" / "paper.py"), "--kinds", kinds, "--out", str(out)]
-    cmd += ["--no-progress", *extra]
-    print("$ " + " ".join(cmd), flush=True)
+    jobs = {"all": (out, extra)}
+    if robots:
+        jobs = {n: (out / f"legs{n}", [*extra, "--robots", n]) for n in robots}
+        env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{GPU_MEMORY_SHARE / len(jobs):.3f}")
+    procs = {}
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True)
+    for name, (where, flags) in jobs.items():
+        cmd = [sys.executable, str(ROOT / "sweeps" / "paper.py"), "--out", str(where)]
+        cmd += ["--no-progress", *flags]
+        print("$ " + " ".join(cmd), flush=True)
+        procs[name] = subprocess.Popen(cmd, env=env)
+    walls = {}
+    for name, proc in procs.items():
+        if proc.wait():
+            for other in procs.values():
+                other.kill()
+            raise subprocess.CalledProcessError(proc.returncode, proc.args)
+        walls[name] = time.perf_counter() - t0
     wall = time.perf_counter() - t0
-    timing = json.loads((out / "paper-timing.json").read_text())
-    return dict(wall_s=wall, timing=timing, cache_files=_count_files(cache))
+    processes = {
+        name: dict(wall_s=walls[name], timing=json.loads((where / "paper-timing.json").read_text()))
+        for name, (where, _) in jobs.items()
+    }
+    return dict(wall_s=wall, processes=processes, cache_files=_count_files(cache))
 
 
 def _count_files(path: pathlib.Path) -> int:
@@ -60,37 +92,56 @@ def _count_files(path: pathlib.Path) -> int:
 
 
 def identical_results(a: pathlib.Path, b: pathlib.Path) -> dict[str, bool]:
-    """{file name: every data variable bit-identical} for the .nc files of run ``a`` in ``b``."""
+    """{file: every data variable bit-identical} for the .nc files under run ``a`` (relative
+    paths) against the same files under ``b``."""
     import numpy as np
 
     from mjx_legs.study import store
 
     out = {}
-    for path in sorted(a.glob("*.nc")):
-        x, y = store.load(path, lazy=False), store.load(b / path.name, lazy=False)
-        out[path.name] = all(
+    for path in sorted(a.rglob("*.nc")):
+        name = str(path.relative_to(a))
+        x, y = store.load(path, lazy=False), store.load(b / name, lazy=False)
+        out[name] = all(
             np.array_equal(np.asarray(x[k].values), np.asarray(y[k].values), equal_nan=True)
             for k in x.data_vars
         )
     return out
 
 
+def timed(timing: dict) -> dict:
+    """What a run timed, from one process's timing file: model, substeps, engine, physics, card."""
+    return dict(timing.get("study", {}), device=timing["device"], platform=timing.get("platform"))
+
+
 def main(argv=None) -> dict:
+    from mjx_legs.study import presets
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper_wall"))
     ap.add_argument("--preset", default="paper", help="study preset (quick: the CPU-sized one)")
+    ap.add_argument("--kinds", default=ALL_KINDS, help=f"study kinds (default {ALL_KINDS})")
     ap.add_argument("--robots", help="leg counts (default: the preset's; paper: 4,6,8,20)")
     ap.add_argument("--seconds", type=float, help="simulated time per trial (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, every robot")
-    ap.add_argument("--baselines", action="store_true", help="then run the baselines study")
+    ap.add_argument("--engine", help="the study engine (default: the preset's, mjx)")
+    ap.add_argument("--physics", help="the mjx engine's physics: jax (default) or warp")
+    ap.add_argument("--per-robot", action="store_true", help="one process per robot, at once")
     ap.add_argument("--no-store", action="store_true", help="JAX's cache only (no exe store)")
     args = ap.parse_args(argv)
-    extra = ["--preset", args.preset]
-    for flag, value in (("--robots", args.robots), ("--seconds", args.seconds)):
+    extra = ["--preset", args.preset, "--kinds", args.kinds]
+    for flag, value in (
+        ("--seconds", args.seconds),
+        ("--tile", args.tile),
+        ("--engine", args.engine),
+        ("--physics", args.physics),
+    ):
         if value is not None:
             extra += [flag, str(value)]
-    if args.tile:
-        extra += ["--tile", str(args.tile)]
+    robots = args.robots or ",".join(map(str, presets.preset(args.preset, "intact").robots))
+    per_robot = robots.split(",") if args.per_robot else None
+    if not per_robot:
+        extra += ["--robots", robots]
     cache = args.out / "jax_cache"
     for d in (cache, args.out / "cold", args.out / "warm"):
         shutil.rmtree(d, ignore_errors=True)
@@ -100,36 +151,39 @@ def main(argv=None) -> dict:
         (args.out / "paper_wall.json").write_text(json.dumps(result, indent=1))
 
     use_store = not args.no_store
-    result = dict(command_extra=extra, executables_store=use_store)
-    result["cold"] = run_paper(args.out / "cold", cache, CORE_KINDS, extra, use_store)
+    result = dict(command_extra=extra, robots=robots, per_robot=bool(per_robot),
+                  executables_store=use_store)  # fmt: skip
+    result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
+    result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
     save()
-    result["warm"] = run_paper(args.out / "warm", cache, CORE_KINDS, extra, use_store)
+    result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
     save()
-    if args.baselines:
-        result["baselines"] = run_paper(args.out / "cold", cache, "intact,amputation,baselines",
-                                        extra, use_store)  # fmt: skip
-        save()
 
-    t = result["cold"]["timing"]
-    print(f"\n== paper study ({CORE_KINDS}) on {t['device']}; tiles {t['tiles']} ==")
-    print("run        process wall s  in-process s  per kind [s]")
-    for name in ("cold", "warm") + (("baselines",) if args.baselines else ()):
+    t = result["timed"]
+    print(f"\n== paper study ({args.kinds}; robots {robots}"
+          f"{', one process each' if per_robot else ''}) on {t['device']}: model {t['model']}, "
+          f"{t['substeps']} substeps, engine {t['engine']}, physics {t['physics']} ==")  # fmt: skip
+    print("run    wall s  process: wall s, in-process s, per kind [s]")
+    for name in ("cold", "warm"):
         r = result[name]
-        kinds = r["timing"]["kinds"]
-        cells = ", ".join(f"{k} {kinds[k]['wall_s']:.1f}" for k in kinds)
-        print(f"{name:9s}  {r['wall_s']:14.1f}  {r['timing']['total_s']:12.1f}  {cells}")
+        for proc, pr in r["processes"].items():
+            kinds = pr["timing"]["kinds"]
+            cells = ", ".join(f"{k} {kinds[k]['wall_s']:.1f}" for k in kinds)
+            print(f"{name:5s}  {r['wall_s']:6.1f}  {proc}: {pr['wall_s']:.1f}, "
+                  f"{pr['timing']['total_s']:.1f}, {cells}")  # fmt: skip
     print("\nper robot: waited for its program / ran its chunks [s], and where the program came "
           "from (store: mjx_legs.study.executables; compiled: traced here, XLA's part possibly "
           "from JAX's cache)")  # fmt: skip
     for name in ("cold", "warm"):
-        for kind, k in result[name]["timing"]["kinds"].items():
-            cells = [
-                f"{n} legs {r.get('compile_wait_s', 0):.1f} / {r.get('run_s', 0):.1f} "
-                f"({r.get('program', '-')})"
-                for n, r in k.get("robots", {}).items()
-            ]
-            print(f"{name:5s} {kind:10s} " + ", ".join(cells))
+        for pr in result[name]["processes"].values():
+            for kind, k in pr["timing"]["kinds"].items():
+                cells = [
+                    f"{n} legs {r.get('compile_wait_s', 0):.1f} / {r.get('run_s', 0):.1f} "
+                    f"({r.get('program', '-')})"
+                    for n, r in k.get("robots", {}).items()
+                ]
+                print(f"{name:5s} {kind:10s} " + ", ".join(cells))
     same = all(result["identical"].values())
     print(f"warm results bit-identical to cold: {same} ({len(result['identical'])} files)")
     return result

@@ -15,7 +15,8 @@ it) a second run of the same robots and settings loads the programs instead of c
 them (JAX's cache and mjx_legs.study.executables).
 
 Prints each call's wall time and each kind's summary table, and writes
-``<out>/paper-timing.json`` (wall time per call and in total, tiles, device). Rerunning
+``<out>/paper-timing.json`` (wall time per call and in total, tiles, the device and what ran on
+it: model, substeps, engine, physics). Rerunning
 resumes like every sweep.
 """
 
@@ -33,7 +34,7 @@ if __package__ in (None, ""):  # run as a script: python sweeps/paper.py
 import jax
 
 from mjx_legs.analysis import summary
-from mjx_legs.core import robots
+from mjx_legs.core import engines, robots
 from mjx_legs.study import compile as cp
 from mjx_legs.study import options, presets, schema, store, validation
 from mjx_legs.study import plan as pl
@@ -140,7 +141,23 @@ def main(argv=None) -> int:
     groups = steps(plan, args.separate)
     tiles = shared_tiles(groups, args.tile)
     print("tiles: " + ", ".join(f"{n} legs {t}" for n, t in tiles.items()), flush=True)
-    timing = dict(device=jax.local_devices()[0].device_kind, tiles=tiles, kinds={}, total_s=0.0)
+    head = plan[0]
+    platform, device = engines.get(head.engine).hardware()
+    timing = dict(
+        device=device,
+        platform=platform,
+        # what the wall time is of: the groups' models, the settings every kind shares
+        study=dict(
+            model=",".join(sorted({g.model for s in plan for g in s.groups})),
+            substeps=head.substeps,
+            engine=head.engine,
+            physics=head.physics,
+            robots=list(head.robots),
+        ),
+        tiles=tiles,
+        kinds={},
+        total_s=0.0,
+    )
     t_start = time.perf_counter()
     for group in groups:
         t0 = time.perf_counter()

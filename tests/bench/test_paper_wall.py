@@ -12,21 +12,36 @@ from tests.programs import BENCH_SECONDS as SECONDS
 
 @pytest.mark.slow
 def test_paper_wall_times_cold_and_warm_runs(tmp_path):
-    """benchmarks.paper_wall end to end, CI-sized: two fresh processes, one shared cache."""
+    """benchmarks.paper_wall end to end, CI-sized: fresh processes (one per robot), one shared
+    cache; the JSON says what was timed."""
     from benchmarks import paper_wall
 
-    argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", str(LEGS)]
-    argv += ["--seconds", str(SECONDS), "--tile", "2"]
+    argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", str(LEGS), "--per-robot"]
+    argv += ["--kinds", "intact,amputation", "--seconds", str(SECONDS), "--tile", "2"]
     with contextlib.redirect_stdout(io.StringIO()):
         result = paper_wall.main(argv)
     saved = json.loads((tmp_path / "paper_wall.json").read_text())
-    assert saved["cold"]["wall_s"] > 0 and saved["warm"]["wall_s"] > 0
-    assert list(saved["cold"]["timing"]["kinds"]) == ["intact+amputation"]
+    assert saved["per_robot"] and saved["robots"] == str(LEGS)
+    for run in ("cold", "warm"):
+        assert list(saved[run]["processes"]) == [str(LEGS)]
+        proc = saved[run]["processes"][str(LEGS)]
+        assert saved[run]["wall_s"] >= proc["wall_s"] > proc["timing"]["total_s"] > 0
+        assert list(proc["timing"]["kinds"]) == ["intact+amputation"]
+    timed = saved["timed"]
+    assert (timed["engine"], timed["physics"], timed["model"]) == ("mjx", "jax", "lab")
+    assert timed["substeps"] == 64 and timed["platform"] == "cpu" and timed["device"]
     # The cold run filled the persistent cache and the executables store; the warm run loaded
     # its program from the store, and its results are the same bits.
     assert saved["cold"]["cache_files"] > 0
-    programs = {run: saved[run]["timing"]["kinds"]["intact+amputation"]["robots"][str(LEGS)]
-                for run in ("cold", "warm")}  # fmt: skip
-    assert programs["cold"]["program"] == "compiled" and programs["warm"]["program"] == "store"
-    assert saved["identical"] == {"amputation-legs4.nc": True, "intact-legs4.nc": True}
+    programs = {
+        run: saved[run]["processes"][str(LEGS)]["timing"]["kinds"]["intact+amputation"]["robots"]
+        for run in ("cold", "warm")
+    }
+    assert programs["cold"][str(LEGS)]["program"] == "compiled"
+    assert programs["warm"][str(LEGS)]["program"] == "store"
+    where = f"legs{LEGS}"
+    assert saved["identical"] == {
+        f"{where}/amputation-legs{LEGS}.nc": True,
+        f"{where}/intact-legs{LEGS}.nc": True,
+    }
     assert result["identical"] == saved["identical"]
