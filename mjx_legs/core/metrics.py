@@ -328,7 +328,7 @@ def unwrapped_heading(yaw: jax.Array) -> jax.Array:
     a robot that turns a full circle reads 2 pi, not 0; > 0 to the left.
     """
     dyaw = jnp.angle(jnp.exp(1j * (yaw[1:] - yaw[:-1])))
-    return jnp.concatenate([jnp.zeros(1, yaw.dtype), jnp.cumsum(dyaw)])
+    return jnp.concatenate([jnp.zeros(1, dyaw.dtype), jnp.cumsum(dyaw)])
 
 
 def heading_track_index(n_records: int, dt_rec: float, every_s: float = HEADING_TRACK_S):
