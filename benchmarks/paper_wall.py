@@ -72,13 +72,17 @@ def run_paper(
         cmd += ["--no-progress", *flags]
         print("$ " + " ".join(cmd), flush=True)
         procs[name] = subprocess.Popen(cmd, env=env)
-    walls = {}
-    for name, proc in procs.items():
-        if proc.wait():
-            for other in procs.values():
-                other.kill()
-            raise subprocess.CalledProcessError(proc.returncode, proc.args)
-        walls[name] = time.perf_counter() - t0
+    walls = {}  # each process's own wall time, read as it ends (not in start order)
+    while len(walls) < len(procs):
+        for name, proc in procs.items():
+            if name in walls or proc.poll() is None:
+                continue
+            if proc.returncode:
+                for other in procs.values():
+                    other.kill()
+                raise subprocess.CalledProcessError(proc.returncode, proc.args)
+            walls[name] = time.perf_counter() - t0
+        time.sleep(0.1)
     wall = time.perf_counter() - t0
     processes = {
         name: dict(wall_s=walls[name], timing=json.loads((where / "paper-timing.json").read_text()))
