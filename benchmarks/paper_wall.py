@@ -24,7 +24,10 @@ lever for a physics whose step is bound by latency rather than by the batch (BEN
 MuJoCo Warp), where one process leaves the card mostly idle.
 
 It then checks that the warm run's results are bit-identical to the cold run's (the cached
-executables are the same programs). Prints a table last and writes ``<out>/paper_wall.json``:
+executables are the same programs). ``--stage cold`` and then ``--stage warm`` run the two
+halves as separate commands, for a machine that limits one command's time: the warm stage
+reuses the cache and the cold results left in ``--out`` and completes the same JSON.
+Prints a table last and writes ``<out>/paper_wall.json``:
 both runs' wall times, each process's timing file (``paper-timing.json``: calls, tiles) and
 what was timed: model, substeps, engine, physics and the card.
 """
@@ -113,6 +116,20 @@ def identical_results(a: pathlib.Path, b: pathlib.Path) -> dict[str, bool]:
     return out
 
 
+def _cold_result(saved: pathlib.Path, result: dict) -> dict:
+    """The JSON of an earlier ``--stage cold`` run at ``saved``, checked to be of the same
+    command as ``result`` (a warm run times the programs of the same cold run)."""
+    if not saved.exists():
+        raise SystemExit(f"--stage warm: no cold run at {saved} (run --stage cold first)")
+    cold = json.loads(saved.read_text())
+    for k, v in result.items():
+        if cold.get(k) != v:
+            raise SystemExit(
+                f"--stage warm: {k} = {v!r}, but the cold run at {saved} had {cold.get(k)!r}"
+            )
+    return cold
+
+
 def timed(timing: dict) -> dict:
     """What a run timed, from one process's timing file: model, substeps, engine, physics, card."""
     return dict(timing.get("study", {}), device=timing["device"], platform=timing.get("platform"))
@@ -132,6 +149,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--physics", help="the mjx engine's physics: jax (default) or warp")
     ap.add_argument("--per-robot", action="store_true", help="one process per robot, at once")
     ap.add_argument("--no-store", action="store_true", help="JAX's cache only (no exe store)")
+    ap.add_argument(
+        "--stage",
+        choices=("both", "cold", "warm"),
+        default="both",
+        help="run both (default), or only the cold run, or only the warm run after a cold one",
+    )
     args = ap.parse_args(argv)
     extra = ["--preset", args.preset, "--kinds", args.kinds]
     for flag, value in (
@@ -146,20 +169,27 @@ def main(argv=None) -> dict:
     per_robot = robots.split(",") if args.per_robot else None
     if not per_robot:
         extra += ["--robots", robots]
-    cache = args.out / "jax_cache"
-    for d in (cache, args.out / "cold", args.out / "warm"):
-        shutil.rmtree(d, ignore_errors=True)
-    args.out.mkdir(parents=True, exist_ok=True)
+    cache, saved = args.out / "jax_cache", args.out / "paper_wall.json"
 
     def save():  # after every stage: a run cut short keeps what it measured
-        (args.out / "paper_wall.json").write_text(json.dumps(result, indent=1))
+        saved.write_text(json.dumps(result, indent=1))
 
     use_store = not args.no_store
     result = dict(command_extra=extra, robots=robots, per_robot=bool(per_robot),
                   executables_store=use_store)  # fmt: skip
-    result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
-    result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
-    save()
+    if args.stage == "warm":
+        result = _cold_result(saved, result)
+    else:
+        for d in (cache, args.out / "cold"):
+            shutil.rmtree(d, ignore_errors=True)
+        args.out.mkdir(parents=True, exist_ok=True)
+        result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
+        result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
+        save()
+    if args.stage == "cold":
+        print(f"\ncold run: {result['cold']['wall_s']:.1f} s (then --stage warm)")
+        return result
+    shutil.rmtree(args.out / "warm", ignore_errors=True)
     result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
     save()

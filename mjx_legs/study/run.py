@@ -37,7 +37,8 @@ Execution model
 - **Compile ahead.** All robots' programs start compiling at once on background threads
   (tracing takes turns on the GIL, XLA compilations overlap), and each robot runs as soon as
   its own program is ready, while the others still compile: a cold study costs about the
-  slowest compilation plus the run, not the sum of the compilations.
+  slowest compilation plus the run, not the sum of the compilations. Under MuJoCo Warp
+  (``physics = "warp"``) the robots run only once every program is ready (run_studies).
 - **Stored programs.** Each executable is also kept by :mod:`mjx_legs.study.executables` (when a
   store directory is set: by default beside JAX's persistent compilation cache), so a later
   process loads it instead of tracing, lowering and compiling it again.
@@ -190,6 +191,11 @@ def run_studies(
     jobs = {n: _Job.of(studies, parts[n]) for n in robot_list}
     with concurrent.futures.ThreadPoolExecutor(max(1, len(jobs))) as pool:
         run.pending = {n: pool.submit(run.compile, jobs[n]) for n in robot_list}
+        if run.settings.physics == "warp":
+            # MuJoCo Warp captures a CUDA graph at a program's first launch, and a compilation
+            # on another thread meanwhile (XLA allocates and autotunes on the GPU) can break the
+            # capture: under Warp every robot's program is ready before the first one runs.
+            concurrent.futures.wait(run.pending.values())
         paths = {n: run.robot(jobs[n]) for n in robot_list}
     return {s.name: {n: paths[n][i] for n in robot_list} for i, s in enumerate(studies)}
 

@@ -18,8 +18,12 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
 
     argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", str(LEGS), "--per-robot"]
     argv += ["--kinds", "intact,amputation", "--seconds", str(SECONDS), "--tile", "2"]
+    # In two commands, as on a machine that limits one command's time: the cold run, then the
+    # warm run completing the cold run's JSON.
     with contextlib.redirect_stdout(io.StringIO()):
-        result = paper_wall.main(argv)
+        cold = paper_wall.main([*argv, "--stage", "cold"])
+        assert "warm" not in cold and cold["cold"]["wall_s"] > 0
+        result = paper_wall.main([*argv, "--stage", "warm"])
     saved = json.loads((tmp_path / "paper_wall.json").read_text())
     assert saved["per_robot"] and saved["robots"] == str(LEGS)
     for run in ("cold", "warm"):
@@ -45,3 +49,18 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
         f"{where}/intact-legs{LEGS}.nc": True,
     }
     assert result["identical"] == saved["identical"]
+
+
+def test_a_warm_stage_needs_the_cold_run_of_the_same_command(tmp_path):
+    """--stage warm refuses, before running anything, without a cold run in --out or after a
+    cold run of another command."""
+    from benchmarks import paper_wall
+
+    argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", "6", "--stage", "warm"]
+    with pytest.raises(SystemExit, match="no cold run at .*paper_wall.json"):
+        paper_wall.main(argv)
+    cold = dict(command_extra=["--preset", "quick"], robots="6", per_robot=False,
+                executables_store=True, cold={"wall_s": 1.0})  # fmt: skip
+    (tmp_path / "paper_wall.json").write_text(json.dumps(cold))
+    with pytest.raises(SystemExit, match="command_extra = .* but the cold run"):
+        paper_wall.main(argv)

@@ -187,6 +187,33 @@ def test_studies_run_together_must_share_settings(monkeypatch):
         runner.run_studies([STUDY, STUDY], "/nonexistent/never-written")
 
 
+@pytest.mark.parametrize("physics", ["jax", "warp"])
+def test_under_warp_every_program_is_ready_before_the_first_robot_runs(physics, monkeypatch):
+    """Robots run as their own program is ready, except under MuJoCo Warp, where no robot runs
+    while another's program still compiles (a compilation must not overlap the CUDA graph
+    capture of a program's first launch)."""
+    import threading
+
+    release = threading.Event()
+    seen = []
+
+    def compile(self, job):
+        if job.n_legs == 6:  # the second robot's program takes a while (jax: until 4 ran)
+            release.wait(timeout=0.5 if physics == "warp" else 30)
+
+    def robot(self, job):
+        self.pending[job.n_legs].result()  # as _Run.chunks waits for its own program
+        seen.append((job.n_legs, all(f.done() for f in self.pending.values())))
+        release.set()
+        return [pathlib.Path(f"legs{job.n_legs}.nc")]
+
+    monkeypatch.setattr(runner._Run, "compile", compile)
+    monkeypatch.setattr(runner._Run, "robot", robot)
+    study = dataclasses.replace(STUDY, robots=(4, 6), physics=physics)
+    runner.run_studies([study], "/nonexistent/never-written")
+    assert seen == [(4, physics == "warp"), (6, True)]
+
+
 def _worker(args, env, timeout=900) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, str(WORKER), *map(str, args)],
