@@ -38,7 +38,8 @@ Execution model
   (tracing takes turns on the GIL, XLA compilations overlap), and each robot runs as soon as
   its own program is ready, while the others still compile: a cold study costs about the
   slowest compilation plus the run, not the sum of the compilations. Under MuJoCo Warp
-  (``physics = "warp"``) the robots run only once every program is ready (run_studies).
+  (``physics = "warp"``) the robots run only once every program is ready
+  (``_Run.compiled_ahead``).
 - **Stored programs.** Each executable is also kept by :mod:`mjx_legs.study.executables` (when a
   store directory is set: by default beside JAX's persistent compilation cache), so a later
   process loads it instead of tracing, lowering and compiling it again.
@@ -191,11 +192,6 @@ def run_studies(
     jobs = {n: _Job.of(studies, parts[n]) for n in robot_list}
     with concurrent.futures.ThreadPoolExecutor(max(1, len(jobs))) as pool:
         run.pending = {n: pool.submit(run.compile, jobs[n]) for n in robot_list}
-        if run.settings.physics == "warp":
-            # MuJoCo Warp captures a CUDA graph at a program's first launch, and a compilation
-            # on another thread meanwhile (XLA allocates and autotunes on the GPU) can break the
-            # capture: under Warp every robot's program is ready before the first one runs.
-            concurrent.futures.wait(run.pending.values())
         paths = {n: run.robot(jobs[n]) for n in robot_list}
     return {s.name: {n: paths[n][i] for n in robot_list} for i, s in enumerate(studies)}
 
@@ -331,6 +327,16 @@ class _Run:
             robot, self.settings, job.table, plan.tile, self.devices, self.placement
         )
 
+    def compiled_ahead(self, n_legs: int) -> list | None:
+        """The robot's executables compiled ahead (None: none), once they are ready. Under
+        MuJoCo Warp, only once every robot's program is ready: Warp captures a CUDA graph at a
+        program's first launch, and a compilation on another thread meanwhile (XLA allocates
+        and autotunes on the GPU) can break the capture."""
+        pending = self.pending.get(n_legs)
+        if self.settings.physics == "warp":
+            concurrent.futures.wait(self.pending.values())
+        return pending.result() if pending is not None else None
+
     def robot(self, job: _Job) -> list[pathlib.Path]:
         """Run (or resume, or reuse) one robot's trials; returns its results files."""
         robot, plan, key, finals, cdir, todo = self._state(job)
@@ -355,8 +361,7 @@ class _Run:
         with tqdm(total=len(todo), desc=label, unit="chunk", disable=not self.progress) as bar:
             bar.set_postfix_str(f"compiling {plan.tile} trials/device x {plan.n_devices} device(s)")
             t0 = time.perf_counter()
-            pending = self.pending.get(robot.n_legs)
-            exe = pending.result() if pending is not None else None
+            exe = self.compiled_ahead(robot.n_legs)
             if self.engine.study_program:
                 exe = exe or self._executables(robot, plan, job)
             waited = time.perf_counter() - t0

@@ -202,7 +202,7 @@ def test_under_warp_every_program_is_ready_before_the_first_robot_runs(physics, 
             release.wait(timeout=0.5 if physics == "warp" else 30)
 
     def robot(self, job):
-        self.pending[job.n_legs].result()  # as _Run.chunks waits for its own program
+        self.compiled_ahead(job.n_legs)  # as _Run.chunks does before running chunks
         seen.append((job.n_legs, all(f.done() for f in self.pending.values())))
         release.set()
         return [pathlib.Path(f"legs{job.n_legs}.nc")]
