@@ -2,7 +2,7 @@
 
     python -m benchmarks.paper_wall --out results/paper_wall                 # 4 robots, all kinds
     python -m benchmarks.paper_wall --out DIR --physics warp --per-robot     # Warp, robots at once
-    python -m benchmarks.paper_wall --out DIR --robots 4 --seconds 1 --tile 2  # a CPU check
+    python -m benchmarks.paper_wall --out DIR --robots 4 --seconds 1 --tile 2 --trials 2  # CPU
 
 "The paper study" is model.md §5's intact (200 trials), amputation (500 trials) and baselines
 (5 x 200 trials) studies on the 4-, 6-, 8- and 20-legged robots, 30 s each:
@@ -145,6 +145,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--robots", help="leg counts (default: the preset's; paper: 4,6,8,20)")
     ap.add_argument("--seconds", type=float, help="simulated time per trial (default 30)")
     ap.add_argument("--tile", type=int, help="trials per device and call, every robot")
+    ap.add_argument("--trials", type=int, help="trials of every group (default: the preset's)")
     ap.add_argument("--engine", help="the study engine (default: the preset's, mjx)")
     ap.add_argument("--physics", help="the mjx engine's physics: jax (default) or warp")
     ap.add_argument("--per-robot", action="store_true", help="one process per robot, at once")
@@ -160,6 +161,7 @@ def main(argv=None) -> dict:
     for flag, value in (
         ("--seconds", args.seconds),
         ("--tile", args.tile),
+        ("--trials", args.trials),
         ("--engine", args.engine),
         ("--physics", args.physics),
     ):

@@ -138,8 +138,11 @@ def settled_batch(robot, mx, batch: int, seed: int = 0):
     return jax.block_until_ready(data), step
 
 
-def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
-    """One row per stage (plus ``loop`` and ``step``) for this robot and Jacobian mode.
+def profile(
+    n_legs: int, jacobian: str, batch: int, min_s: float, stages: tuple[str, ...] | None = None
+) -> list[dict]:
+    """One row per stage (plus ``loop`` and ``step``) for this robot and Jacobian mode;
+    ``stages``: only these of STAGES (default all).
 
     Every row also says whether the stages, run in order, gave exactly ``mjx.step``'s next
     state (``stages_compose``): if not, the split does not time what a step does.
@@ -176,7 +179,8 @@ def profile(n_legs: int, jacobian: str, batch: int, min_s: float) -> list[dict]:
 
     timed("loop", lambda _m, x: x, data)
     for (name, fn), d in zip(STAGES, inputs, strict=False):
-        timed(name, fn, d)
+        if stages is None or name in stages:
+            timed(name, fn, d)
     timed("step", mjx.step, data)
     loop_ms = rows[0]["loop_ms"]
     for r in rows:
@@ -225,10 +229,13 @@ def markdown(rows: list[dict]) -> str:
         )
     for legs, jac in dict.fromkeys((r["legs"], r["jacobian"]) for r in rows):
         mine = [r for r in rows if (r["legs"], r["jacobian"]) == (legs, jac)]
-        parts = sum(r["ms"] for r in mine if r["stage"] not in ("loop", "step"))
+        parts = [r["ms"] for r in mine if r["stage"] not in ("loop", "step")]
         step = next(r["ms"] for r in mine if r["stage"] == "step")
         same = "exactly" if mine[0]["stages_compose"] else "NOT"
-        lines.append(f"\n{legs} legs, {jac}: sum of the stages {parts:.3f} ms = "
+        n = len(parts)
+        which = "the stages" if n == len(STAGES) else f"{n} of {len(STAGES)} stages"
+        parts = sum(parts)
+        lines.append(f"\n{legs} legs, {jac}: sum of {which} {parts:.3f} ms = "
                      f"{parts / step:.2f} x the whole step ({step:.3f} ms); the stages in order "
                      f"give {same} mjx.step's next state")  # fmt: skip
     return "\n".join(lines)
@@ -240,6 +247,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--batch", type=int, default=128, help="trials per call")
     ap.add_argument("--jacobian", default="auto,dense", help=f"modes, of {', '.join(lp.JACOBIANS)}")
     ap.add_argument("--min-time", type=float, default=1.0, help="timed seconds per stage")
+    names = ", ".join(n for n, _ in STAGES)
+    ap.add_argument("--stages", help=f"stages to time (default all: {names})")
     ap.add_argument("--out", type=pathlib.Path, help="JSON file (and a .md table beside it)")
     args = ap.parse_args(argv)
     args.robots = _ints(args.robots)
@@ -247,6 +256,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         robots.load_robot(
             n, PROFILE_BODY
         )  # a clear error for a robot that does not exist, before compiling
+    if args.stages is not None:
+        args.stages = tuple(args.stages.split(","))
+        if unknown := [s for s in args.stages if s not in dict(STAGES)]:
+            ap.error(f"--stages: no stage {', '.join(unknown)}; the stages: {names}")
     args.jacobian = args.jacobian.split(",")
     for j in args.jacobian:
         lp.Settings(jacobian=j)
@@ -269,7 +282,7 @@ def main(argv=None) -> list[dict]:
             if j == "dense" and "auto" in args.jacobian and not sparse:
                 print(f"  {n:>2} legs: dense is what auto chose; not run twice")
                 continue
-            rows += profile(n, j, args.batch, args.min_time)
+            rows += profile(n, j, args.batch, args.min_time, args.stages)
             if args.out:
                 args.out.parent.mkdir(parents=True, exist_ok=True)
                 args.out.write_text(json.dumps(dict(env=env, rows=rows), indent=1))

@@ -3,6 +3,7 @@
     python sweeps/paper.py --out results/paper                     # GPU: everything, 4 robots
     python sweeps/paper.py --kinds intact,amputation --out DIR     # the 4 x 700-trial core
     python sweeps/paper.py --preset quick --out results/quick      # the CPU-sized version
+    python sweeps/paper.py --preset quick --trials 2 --seconds 1 --out DIR   # a smoke run
 
 Intact and amputation run together through mjx_legs.study.run.run_studies: on each robot their
 trials form one table, so they share tiles and calls (on a GPU a call of 512 trials costs
@@ -53,6 +54,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--kinds", default=",".join(presets.KINDS), help="comma-separated, in this order"
     )
     ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
+    ap.add_argument(
+        "--trials", type=int, help="trials of every group of every kind (default: the preset's)"
+    )
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper"))
     ap.add_argument("--separate", action="store_true", help="run each kind alone (more calls)")
     ap.add_argument(
@@ -80,13 +84,14 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
         raise schema.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
     if "baselines" in kinds and kinds.index("baselines") < kinds.index("intact"):
         raise schema.StudyError("--kinds: intact must run before baselines")
-    if args.tile is not None and args.tile < 1:
-        raise schema.StudyError(f"--tile = {args.tile}: a whole number >= 1")
+    for flag, value in (("--tile", args.tile), ("--trials", args.trials)):
+        if value is not None and value < 1:
+            raise schema.StudyError(f"{flag} = {value}: a whole number >= 1")
     # Each kind's preset with the parameters given, as its own sweep script builds it.
-    return [
-        validation.validate(options.apply(presets.preset(args.preset, k), args), "command line")
-        for k in kinds
-    ]
+    plan = [options.apply(presets.preset(args.preset, k), args) for k in kinds]
+    if args.trials:
+        plan = [presets.with_trials(s, args.trials) for s in plan]
+    return [validation.validate(s, "command line") for s in plan]
 
 
 def steps(plan: list[st.Study], separate: bool = False) -> list[list[st.Study]]:

@@ -4,7 +4,8 @@ What the default gives (REPORT.md, fidelity ablation): its load signal, negative
 the air, splits left from right. The contralateral legs of a pair end far from in phase and a
 locked pattern forms within seconds, where the as-written model keeps left and right nearly in
 phase and locks much later. (The trot itself is rare at the default on 4 legs; it is not
-asserted.) Both models run as body variants of one compiled program.
+asserted.) Both models run as body variants of one batch on MuJoCo's C engine: the science
+needs no MJX program (MJX's own agreement with the C engine is tested in tests/core).
 """
 
 import jax
@@ -12,9 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_legs.core import engines, models, robots
 from mjx_legs.core import loop as lp
-from mjx_legs.core import models, robots
-from mjx_legs.core.trial import make_trial
 
 N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
 # Mean |phase difference| [deg] of L_j and R_j over the last 3 s of 30 s: at or above SPLIT_DEG
@@ -29,12 +29,11 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def runs():
-    """Metrics of TRIALS intact trials per model (keys 0..TRIALS-1), as numpy."""
+    """Metrics of TRIALS intact trials per model (keys 0..TRIALS-1) on the C engine, as numpy."""
     parsed = [models.resolve(m) for m in MODELS]
     bodies = tuple(m.body for m in parsed)
     rs = robots.load_set(N_LEGS, bodies)
     settings = lp.Settings(seconds=SECONDS)
-    trial = make_trial(rs, settings)
 
     params = [
         lp.default_params(
@@ -44,8 +43,9 @@ def runs():
         for _ in range(TRIALS)
     ]
     keys = jnp.concatenate([jax.random.split(jax.random.key(0), TRIALS)] * len(MODELS))
-    batch = jax.tree.map(lambda *x: jnp.stack(x), *params)
-    m = jax.jit(jax.vmap(lambda p, k: trial(p, k)[0]))(batch, keys)
+    batch = jax.tree.map(lambda *x: np.stack(x), *params)
+    rec = engines.get("c").run_trials(rs, settings, batch, keys)
+    m = engines.record_metrics(settings)(rec, batch.disabled, batch.amputation_time)
     m = {k: np.asarray(v) for k, v in m.items()}
     return {model: {k: v[i * TRIALS : (i + 1) * TRIALS] for k, v in m.items()}
             for i, model in enumerate(MODELS)}  # fmt: skip

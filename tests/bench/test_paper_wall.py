@@ -18,6 +18,7 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
 
     argv = ["--out", str(tmp_path), "--preset", "quick", "--robots", str(LEGS), "--per-robot"]
     argv += ["--kinds", "intact,amputation", "--seconds", str(SECONDS), "--tile", "2"]
+    argv += ["--trials", "2"]
     # In two commands, as on a machine that limits one command's time: the cold run, then the
     # warm run completing the cold run's JSON.
     with contextlib.redirect_stdout(io.StringIO()):

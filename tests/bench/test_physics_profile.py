@@ -12,13 +12,19 @@ from tests.programs import BENCH_LEGS as LEGS
 
 @pytest.mark.slow
 def test_physics_profile_runs():
-    """The stage profile runs, and its stages, run in order, are mjx.step bit for bit."""
+    """The stage profile runs (one stage timed: each is a program of its own), and its stages,
+    all run in order, are mjx.step bit for bit."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        rows = physics_profile.profile(LEGS, "auto", batch=2, min_s=0.0)
-    names = ["loop", *(name for name, _ in physics_profile.STAGES), "step"]
-    assert [r["stage"] for r in rows] == names
+        rows = physics_profile.profile(LEGS, "auto", batch=2, min_s=0.0, stages=("solve",))
+    assert [r["stage"] for r in rows] == ["loop", "solve", "step"]
     assert all(np.isfinite(r["ms"]) and r["compile_s"] > 0 for r in rows)
     assert all(r["stages_compose"] for r in rows)
     assert rows[-1]["share_of_step"] == 1.0 and rows[-1]["ms"] > 0
-    assert "step" in physics_profile.markdown(rows)
+    assert f"sum of 1 of {len(physics_profile.STAGES)} stages" in physics_profile.markdown(rows)
+
+
+def test_physics_profile_refuses_an_unknown_stage(capsys):
+    with pytest.raises(SystemExit):
+        physics_profile.parse_args(["--stages", "solve,warp"])
+    assert "no stage warp" in capsys.readouterr().err

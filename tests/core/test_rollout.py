@@ -29,18 +29,22 @@ def _theta(rec):
 
 
 STRIDE = 3  # record_every of the default body's single-trial program
+# [s] the single-trial programs' horizon: the comparisons stop at 1 s (sensor noise is drawn per
+# tick index, so a shorter trial is the first second of the long one)
+SINGLE_SECONDS = 1
 
 
 @pytest.fixture(scope="module")
 def single(closed_loop):
     """Each body variant's own single-trial program (no vmap, no RobotSet) on the shared batch's
     "adaptive" (default body, recording every STRIDE-th tick) and "as_written" rows: {row:
-    record}. Against the batch they check vmap, the stacked models and the record stride."""
+    record} of SINGLE_SECONDS. Against the batch they check vmap, the stacked models and the
+    record stride."""
     out = {}
     for name, body, every in (("adaptive", 0, STRIDE), ("as_written", 1, 1)):
         params, key = closed_loop["_rows"][name]
         robot = robots.load_robot(N_LEGS, closed_loop["_robot"].members[body].body)
-        settings = dataclasses.replace(SETTINGS, record_every=every)
+        settings = dataclasses.replace(SETTINGS, seconds=SINGLE_SECONDS, record_every=every)
         alone = jax.jit(ro.make_rollout(robot, settings))
         out[name] = jax.device_get(alone(dataclasses.replace(params, body=jnp.float32(0)), key))
     return out
@@ -67,7 +71,7 @@ def test_vmap_equals_loop_of_single_trials(closed_loop, single):
     batched body-variant program equals its body's own single-trial program."""
     for name in ("adaptive", "as_written"):
         rec, ref = single[name], _frames(closed_loop[name][0], name)
-        per_s = rec.pos.shape[0] // 30  # records per second
+        per_s = rec.pos.shape[0] // SINGLE_SECONDS  # records per second
         # Over the first second (27 ticks, 1728 physics steps) trajectories agree to float32
         # round-off; chaotic contact dynamics amplify last-bit differences later (by 2 s the
         # root of the rigid-bodied default drifts by a few 1e-4 m), so the check stops there.
@@ -101,7 +105,7 @@ def test_record_stride_subsamples_the_same_trajectory(closed_loop, single):
     """record_every=STRIDE keeps every STRIDE-th frame of the same trajectory (first second):
     the strided single-trial program against the batch's every frame."""
     third, every = single["adaptive"], closed_loop["adaptive"][0]
-    assert third.pos.shape == (30 * TICKS_PER_S // STRIDE, 3)
+    assert third.pos.shape == (SINGLE_SECONDS * TICKS_PER_S // STRIDE, 3)
     k = TICKS_PER_S // STRIDE
     # Different loop structure, same arithmetic: equal up to float32 round-off over 1 s.
     np.testing.assert_allclose(
@@ -110,7 +114,8 @@ def test_record_stride_subsamples_the_same_trajectory(closed_loop, single):
     np.testing.assert_allclose(
         third.alpha[:k], every.alpha[STRIDE - 1 : TICKS_PER_S : STRIDE], atol=1e-5
     )
-    np.testing.assert_array_equal(third.active, every.active[STRIDE - 1 :: STRIDE])
+    end = SINGLE_SECONDS * TICKS_PER_S
+    np.testing.assert_array_equal(third.active, every.active[STRIDE - 1 : end : STRIDE])
 
 
 def test_alpha_is_finite_bounded_and_settles(closed_loop):

@@ -11,22 +11,25 @@ from mjx_legs.study import presets, store
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
 
+TRIALS = 2  # per group: the driver's wiring, not its statistics
+
 
 def test_paper_driver_runs_every_kind_on_one_program(engine_reference, tmp_path):
-    """sweeps/paper.py: intact, amputation, baselines in one process, one tile, one program."""
+    """sweeps/paper.py: intact, amputation, baselines in one process, one tile, one program;
+    TRIALS trials per group."""
     from sweeps import paper
 
     before = len(cp._COMPILED)
     argv = ["--preset", "quick", "--robots", "4", "--seconds", str(STUDY.seconds)]
-    argv += ["--tile", str(TILE), "--out", str(tmp_path), "--no-progress"]
+    argv += ["--tile", str(TILE), "--trials", str(TRIALS), "--out", str(tmp_path), "--no-progress"]
     assert paper.main(argv) == 0
     # The shared Settings and tile are the reference study's: nothing new was compiled.
     assert len(cp._COMPILED) == before
     timing = json.loads((tmp_path / "paper-timing.json").read_text())
     assert list(timing["kinds"]) == ["intact+amputation", "baselines"]
     assert timing["tiles"] == {"4": TILE}
-    both = presets.QUICK_TRIALS["intact"] + presets.QUICK_TRIALS["amputation"]
-    assert timing["kinds"]["intact+amputation"]["trials"] == {"4": both}
+    assert timing["kinds"]["intact+amputation"]["trials"] == {"4": 2 * TRIALS}
+    assert timing["kinds"]["baselines"]["trials"] == {"4": len(presets.BASELINE_MODES) * TRIALS}
     # (compiled here, or loaded from a store that an earlier test session filled)
     assert timing["kinds"]["baselines"]["robots"]["4"]["program"] in ("compiled", "store")
     intact = store.load(tmp_path / "intact-legs4.nc", lazy=False)
@@ -46,6 +49,7 @@ def test_paper_driver_runs_every_kind_on_one_program(engine_reference, tmp_path)
         (["--kinds", "baselines,intact"], "intact must run before baselines"),
         (["--robots", "5"], "5"),
         (["--tile", "0"], "--tile = 0"),
+        (["--trials", "0"], "--trials = 0"),
     ],
 )
 def test_paper_driver_rejects_bad_input_before_compiling(argv, says, monkeypatch, capsys):
