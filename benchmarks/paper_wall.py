@@ -21,7 +21,10 @@ device start-up and writing the results files all count):
 directory ``<run>/legs<N>`` and, on a GPU, with an equal share of the card's memory
 (``XLA_PYTHON_CLIENT_MEM_FRACTION``): a run's wall time is then the slowest process's. It is the
 lever for a physics whose step is bound by latency rather than by the batch (BENCHMARKS.md,
-MuJoCo Warp), where one process leaves the card mostly idle.
+MuJoCo Warp), where one process leaves the card mostly idle. Without more, processes on one GPU
+take turns in time slices; ``--mps`` runs each timed run under the CUDA Multi-Process Service
+(its control daemon started for the run and stopped after it, pipe and log directories under
+``<out>/mps``), so that their kernels run side by side.
 
 It then checks that the warm run's results are bit-identical to the cold run's (the cached
 executables are the same programs). ``--stage cold`` and then ``--stage warm`` run the two
@@ -35,6 +38,7 @@ what was timed: model, substeps, engine, physics and the card.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import pathlib
@@ -94,6 +98,42 @@ def run_paper(
     return dict(wall_s=wall, processes=processes, cache_files=_count_files(cache))
 
 
+MPS_CONTROL = "nvidia-cuda-mps-control"  # the CUDA driver's Multi-Process Service control
+
+
+def mps_control() -> str:
+    """The path of the MPS control program; SystemExit saying so where it is missing."""
+    control = shutil.which(MPS_CONTROL)
+    if control is None:
+        raise SystemExit(f"--mps: {MPS_CONTROL} is not on PATH (it comes with the CUDA driver)")
+    return control
+
+
+@contextlib.contextmanager
+def mps_daemon(where: pathlib.Path):
+    """The CUDA Multi-Process Service for the duration: its control daemon started with its
+    pipe and log directories under ``where``, which the processes started meanwhile find
+    through their environment (set here in ``os.environ``); stopped and the environment
+    restored after."""
+    control = mps_control()
+    where = where.resolve()
+    dirs = {"CUDA_MPS_PIPE_DIRECTORY": where / "pipe", "CUDA_MPS_LOG_DIRECTORY": where / "log"}
+    saved = {k: os.environ.get(k) for k in dirs}
+    for k, d in dirs.items():
+        d.mkdir(parents=True, exist_ok=True)
+        os.environ[k] = str(d)
+    try:
+        subprocess.run([control, "-d"], check=True)
+        yield
+    finally:
+        subprocess.run([control], input="quit\n", text=True, check=False)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _count_files(path: pathlib.Path) -> int:
     return sum(1 for p in path.rglob("*") if p.is_file()) if path.exists() else 0
 
@@ -150,6 +190,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--physics", help="the mjx engine's physics: jax (default) or warp")
     ap.add_argument("--per-robot", action="store_true", help="one process per robot, at once")
     ap.add_argument("--no-store", action="store_true", help="JAX's cache only (no exe store)")
+    ap.add_argument("--mps", action="store_true", help="under the CUDA Multi-Process Service")
     ap.add_argument(
         "--stage",
         choices=("both", "cold", "warm"),
@@ -178,21 +219,26 @@ def main(argv=None) -> dict:
 
     use_store = not args.no_store
     result = dict(command_extra=extra, robots=robots, per_robot=bool(per_robot),
-                  executables_store=use_store)  # fmt: skip
+                  executables_store=use_store, mps=args.mps)  # fmt: skip
+    if args.mps:
+        mps_control()  # refused before anything runs
+    service = (lambda: mps_daemon(args.out / "mps")) if args.mps else contextlib.nullcontext
     if args.stage == "warm":
         result = _cold_result(saved, result)
     else:
         for d in (cache, args.out / "cold"):
             shutil.rmtree(d, ignore_errors=True)
         args.out.mkdir(parents=True, exist_ok=True)
-        result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
+        with service():
+            result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
         result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
         save()
     if args.stage == "cold":
         print(f"\ncold run: {result['cold']['wall_s']:.1f} s (then --stage warm)")
         return result
     shutil.rmtree(args.out / "warm", ignore_errors=True)
-    result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot)
+    with service():
+        result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
     save()
 

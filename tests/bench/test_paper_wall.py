@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import os
 
 import pytest
 
@@ -65,3 +66,31 @@ def test_a_warm_stage_needs_the_cold_run_of_the_same_command(tmp_path):
     (tmp_path / "paper_wall.json").write_text(json.dumps(cold))
     with pytest.raises(SystemExit, match="command_extra = .* but the cold run"):
         paper_wall.main(argv)
+
+
+def test_mps_is_refused_before_anything_runs_where_its_control_is_missing(tmp_path, monkeypatch):
+    from benchmarks import paper_wall
+
+    monkeypatch.setattr(paper_wall.shutil, "which", lambda name: None)
+    monkeypatch.setattr(paper_wall, "run_paper", lambda *a: pytest.fail("ran"))
+    with pytest.raises(SystemExit, match="--mps: nvidia-cuda-mps-control is not on PATH"):
+        paper_wall.main(["--out", str(tmp_path), "--robots", "6", "--mps"])
+
+
+def test_the_mps_daemon_is_started_for_the_run_and_stopped_after(tmp_path, monkeypatch):
+    """mps_daemon starts the control daemon, gives the processes started meanwhile its pipe
+    directory, and quits it after, restoring the environment."""
+    from benchmarks import paper_wall
+
+    calls = []
+    monkeypatch.setattr(paper_wall.shutil, "which", lambda name: f"/bin/{name}")
+    monkeypatch.setattr(
+        paper_wall.subprocess, "run", lambda cmd, **kw: calls.append((cmd, kw.get("input")))
+    )
+    monkeypatch.delenv("CUDA_MPS_PIPE_DIRECTORY", raising=False)
+    with paper_wall.mps_daemon(tmp_path / "mps"):
+        inside = os.environ["CUDA_MPS_PIPE_DIRECTORY"]
+    assert inside == str((tmp_path / "mps" / "pipe").resolve())
+    assert "CUDA_MPS_PIPE_DIRECTORY" not in os.environ
+    control = "/bin/nvidia-cuda-mps-control"
+    assert calls == [([control, "-d"], None), ([control], "quit\n")]
