@@ -18,9 +18,9 @@ from mjx_legs.core import loop as lp
 
 N_LEGS, TRIALS, SECONDS = 4, 4, 30.0
 # Mean |phase difference| [deg] of L_j and R_j over the last 3 s of 30 s: at or above SPLIT_DEG
-# the two sides have left the in-phase start. Measured per trial (2-core CPU, 8 trials, 4 legs):
-# default 88-126, as_written 3-38. After only 15 s the default's split is not complete yet
-# (31-76 in 4 trials).
+# the two sides have left the in-phase start. These 4 trials per model on the C engine: default
+# 146-179, as_written 5-29 (on MJX, 8 trials: 88-126 and 3-38). After only 15 s the default's
+# split is not complete yet (31-76 in 4 trials, MJX).
 SPLIT_DEG = 45.0
 MODELS = (models.DEFAULT_MODEL, "as_written")
 
