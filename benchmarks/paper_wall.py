@@ -24,7 +24,8 @@ lever for a physics whose step is bound by latency rather than by the batch (BEN
 MuJoCo Warp), where one process leaves the card mostly idle. Without more, processes on one GPU
 take turns in time slices; ``--mps`` runs each timed run under the CUDA Multi-Process Service
 (its control daemon started for the run and stopped after it, pipe and log directories under
-``<out>/mps``), so that their kernels run side by side.
+``<out>/mps``, given to the processes in their environment), so that their kernels run side
+by side.
 
 It then checks that the warm run's results are bit-identical to the cold run's (the cached
 executables are the same programs). ``--stage cold`` and then ``--stage warm`` run the two
@@ -62,11 +63,14 @@ def run_paper(
     extra: list[str],
     use_store: bool = True,
     robots: list[str] | None = None,
+    env_extra: dict[str, str] | None = None,
 ) -> dict:
     """Run sweeps/paper.py in fresh processes, at once: one with ``extra``, or one per robot
-    of ``robots`` (into ``out/legs<N>``). Returns the wall time [s] of all of them, each
-    process's own wall time and timing file (keyed by its robots)."""
+    of ``robots`` (into ``out/legs<N>``), with ``env_extra`` added to their environment.
+    Returns the wall time [s] of all of them, each process's own wall time and timing file
+    (keyed by its robots)."""
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache), PYTHONUNBUFFERED="1")
+    env |= env_extra or {}
     env[executables.ENV] = str(cache / executables.SUBDIR) if use_store else "off"
     jobs = {"all": (out, extra)}
     if robots:
@@ -112,26 +116,19 @@ def mps_control() -> str:
 @contextlib.contextmanager
 def mps_daemon(where: pathlib.Path):
     """The CUDA Multi-Process Service for the duration: its control daemon started with its
-    pipe and log directories under ``where``, which the processes started meanwhile find
-    through their environment (set here in ``os.environ``); stopped and the environment
-    restored after."""
+    pipe and log directories under ``where``, stopped after. Yields the environment variables
+    through which the processes started meanwhile find it."""
     control = mps_control()
     where = where.resolve()
     dirs = {"CUDA_MPS_PIPE_DIRECTORY": where / "pipe", "CUDA_MPS_LOG_DIRECTORY": where / "log"}
-    saved = {k: os.environ.get(k) for k in dirs}
-    for k, d in dirs.items():
+    for d in dirs.values():
         d.mkdir(parents=True, exist_ok=True)
-        os.environ[k] = str(d)
+    env = {k: str(d) for k, d in dirs.items()}
     try:
-        subprocess.run([control, "-d"], check=True)
-        yield
+        subprocess.run([control, "-d"], env=dict(os.environ, **env), check=True)
+        yield env
     finally:
-        subprocess.run([control], input="quit\n", text=True, check=False)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        subprocess.run([control], input="quit\n", text=True, env=dict(os.environ, **env))
 
 
 def _count_files(path: pathlib.Path) -> int:
@@ -229,16 +226,16 @@ def main(argv=None) -> dict:
         for d in (cache, args.out / "cold"):
             shutil.rmtree(d, ignore_errors=True)
         args.out.mkdir(parents=True, exist_ok=True)
-        with service():
-            result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot)
+        with service() as env:
+            result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot, env)
         result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
         save()
     if args.stage == "cold":
         print(f"\ncold run: {result['cold']['wall_s']:.1f} s (then --stage warm)")
         return result
     shutil.rmtree(args.out / "warm", ignore_errors=True)
-    with service():
-        result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot)
+    with service() as env:
+        result["warm"] = run_paper(args.out / "warm", cache, extra, use_store, per_robot, env)
     result["identical"] = identical_results(args.out / "cold", args.out / "warm")
     save()
 

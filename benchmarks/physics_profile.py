@@ -229,12 +229,11 @@ def markdown(rows: list[dict]) -> str:
         )
     for legs, jac in dict.fromkeys((r["legs"], r["jacobian"]) for r in rows):
         mine = [r for r in rows if (r["legs"], r["jacobian"]) == (legs, jac)]
-        parts = [r["ms"] for r in mine if r["stage"] not in ("loop", "step")]
+        stage_ms = [r["ms"] for r in mine if r["stage"] not in ("loop", "step")]
         step = next(r["ms"] for r in mine if r["stage"] == "step")
         same = "exactly" if mine[0]["stages_compose"] else "NOT"
-        n = len(parts)
+        n, parts = len(stage_ms), sum(stage_ms)
         which = "the stages" if n == len(STAGES) else f"{n} of {len(STAGES)} stages"
-        parts = sum(parts)
         lines.append(f"\n{legs} legs, {jac}: sum of {which} {parts:.3f} ms = "
                      f"{parts / step:.2f} x the whole step ({step:.3f} ms); the stages in order "
                      f"give {same} mjx.step's next state")  # fmt: skip

@@ -78,19 +78,21 @@ def test_mps_is_refused_before_anything_runs_where_its_control_is_missing(tmp_pa
 
 
 def test_the_mps_daemon_is_started_for_the_run_and_stopped_after(tmp_path, monkeypatch):
-    """mps_daemon starts the control daemon, gives the processes started meanwhile its pipe
-    directory, and quits it after, restoring the environment."""
+    """mps_daemon starts the control daemon, yields its pipe directory for the processes
+    started meanwhile, and quits it after; this process's environment stays as it was."""
     from benchmarks import paper_wall
 
     calls = []
+
+    def run(cmd, **kw):  # (command, its input, the pipe directory it was given)
+        calls.append((cmd, kw.get("input"), kw["env"]["CUDA_MPS_PIPE_DIRECTORY"]))
+
     monkeypatch.setattr(paper_wall.shutil, "which", lambda name: f"/bin/{name}")
-    monkeypatch.setattr(
-        paper_wall.subprocess, "run", lambda cmd, **kw: calls.append((cmd, kw.get("input")))
-    )
+    monkeypatch.setattr(paper_wall.subprocess, "run", run)
     monkeypatch.delenv("CUDA_MPS_PIPE_DIRECTORY", raising=False)
-    with paper_wall.mps_daemon(tmp_path / "mps"):
-        inside = os.environ["CUDA_MPS_PIPE_DIRECTORY"]
-    assert inside == str((tmp_path / "mps" / "pipe").resolve())
-    assert "CUDA_MPS_PIPE_DIRECTORY" not in os.environ
+    with paper_wall.mps_daemon(tmp_path / "mps") as env:
+        assert "CUDA_MPS_PIPE_DIRECTORY" not in os.environ
+    pipe = str((tmp_path / "mps" / "pipe").resolve())
+    assert env["CUDA_MPS_PIPE_DIRECTORY"] == pipe
     control = "/bin/nvidia-cuda-mps-control"
-    assert calls == [([control, "-d"], None), ([control], "quit\n")]
+    assert calls == [([control, "-d"], None, pipe), ([control], "quit\n", pipe)]
