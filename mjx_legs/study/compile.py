@@ -96,6 +96,9 @@ _LOWERING = threading.Lock()
 # How each executable of _COMPILED was made: "store" (loaded by study.executables) or
 # "compiled" (traced, lowered and compiled by XLA, possibly from JAX's persistent cache).
 _SOURCE: dict[tuple, str] = {}
+# Keys of _COMPILED whose compile JAX's persistent cache served: such an executable runs, but
+# serializes without its host functions on CPU (mjx_legs.study.executables).
+_CACHE_SERVED: set[tuple] = set()
 
 
 def _args(table: TrialTable, rows: np.ndarray):
@@ -160,9 +163,18 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
         stored_as = [names[k] for k in lowered]
         compiled = list(pool.map(executables.compile_and_store, lowered.values(), stored_as))
-    for key, exe in zip(lowered, compiled, strict=True):
+    for key, (exe, served) in zip(lowered, compiled, strict=True):
         _COMPILED[key], _SOURCE[key] = exe, "compiled"
+        if served:
+            _CACHE_SERVED.add(key)
     return [_COMPILED[k] for k in keys]
+
+
+def served_by_cache(robot, settings, tile, devices, placement) -> bool:
+    """Whether JAX's persistent cache served any of the program's executables in this
+    process (those are not stored: mjx_legs.study.executables)."""
+    keys = _program_keys(robot, settings, tile, devices, placement)
+    return any(k in _CACHE_SERVED for k in keys)
 
 
 def program_source(robot, settings, tile, devices, placement) -> str:

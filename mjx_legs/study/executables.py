@@ -145,13 +145,15 @@ def load(name: str, devices):
 
 
 def compile_and_store(lowered, name: str | None):
-    """``lowered.compile()``, stored as ``name`` when it was compiled here and not served by
-    JAX's persistent cache (module docstring); ``name`` None: not stored."""
+    """``(lowered.compile(), served)``: ``served`` is whether JAX's persistent cache served the
+    compile. The executable is stored as ``name`` when it was compiled here, not served
+    (module docstring); ``name`` None: not stored."""
     before = getattr(_local, "hits", 0)
     compiled = lowered.compile()
-    if name is not None and getattr(_local, "hits", 0) == before:
+    served = getattr(_local, "hits", 0) != before
+    if name is not None and not served:
         save(name, compiled)
-    return compiled
+    return compiled, served
 
 
 def save(name: str, compiled) -> pathlib.Path | None:

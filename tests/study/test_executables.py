@@ -1,5 +1,6 @@
 """mjx_legs.study.executables: the store of compiled programs, its keys and damaged entries."""
 
+import contextlib
 import os
 import pathlib
 import subprocess
@@ -8,6 +9,7 @@ import sys
 import jax
 import numpy as np
 import pytest
+from jax.experimental.compilation_cache import compilation_cache
 
 from mjx_legs.core import robots
 from mjx_legs.study import compile as cp
@@ -15,6 +17,20 @@ from mjx_legs.study import executables
 from mjx_legs.study import table as tb
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
+
+
+@contextlib.contextmanager
+def _persistent_cache_off():
+    """JAX's persistent compilation cache neither read nor written inside (it is initialized
+    once per process, so it is reset on the way in and out)."""
+    enabled = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    compilation_cache.reset_cache()
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", enabled)
+        compilation_cache.reset_cache()
 
 
 def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monkeypatch):
@@ -28,6 +44,16 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     devices = jax.local_devices()[:1]
     (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
+    if cp.served_by_cache(robot, settings, TILE, devices, "device"):
+        # JAX's persistent cache served it (another test process compiled it first): it would
+        # serialize without its host functions, so compile it here, bypassing that cache and
+        # the in-memory ones (a new jit, whose lowering XLA has not compiled in this process).
+        for table_of_programs in ("_COMPILED", "_SOURCE", "_CACHE_SERVED"):
+            monkeypatch.setattr(cp, table_of_programs, type(getattr(cp, table_of_programs))())
+        monkeypatch.setattr(cp, "program", cp.program.__wrapped__)
+        with _persistent_cache_off():
+            (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
+        assert not cp.served_by_cache(robot, settings, TILE, devices, "device")
     args = cp._args(table, np.arange(TILE))
     name = cp._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
     assert executables.save(name, exe) == tmp_path / f"{name}.exe"
@@ -36,6 +62,7 @@ def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monke
     # A fresh process's view: nothing in memory, and tracing forbidden.
     monkeypatch.setattr(cp, "_COMPILED", {})
     monkeypatch.setattr(cp, "_SOURCE", {})
+    monkeypatch.setattr(cp, "_CACHE_SERVED", set())
     monkeypatch.setattr(cp, "program", lambda *a: pytest.fail("traced a stored program"))
     (loaded,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
     assert cp.program_source(robot, settings, TILE, devices, "device") == "store"

@@ -242,6 +242,9 @@ def test_device_count_invariance(engine_reference, tmp_path, cache_env):
     executables from the executables store (each onto its own device)."""
     env = dict(cache_env, XLA_FLAGS=f"--xla_force_host_platform_device_count={DEVICES}")
     env[executables.ENV] = str(tmp_path / "executables")
+    # A persistent cache of this test's own: programs that cache served are not stored, and a
+    # warm session cache would serve them on a rerun of the suite.
+    env["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path / "jax-cache")
     for name, program in (("out", "compiled"), ("again", "store")):
         out = _finish(_worker([_spec_file(tmp_path), tmp_path / name, "--tile", TILE], env))
         assert f"devices {DEVICES}" in out
