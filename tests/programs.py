@@ -156,12 +156,12 @@ def bench_smoke(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     legs, seconds = BENCH_LEGS, BENCH_SECONDS
-    argv = f"--robots {legs} --batches 1,2 --seconds {seconds} --c-engine --c-workers 1,2"
+    argv = f"--robots {legs} --batches 1 --seconds {seconds} --c-engine --c-workers 1,2"
     argv += f" --c-trials-per-worker 2 --min-time 0 --out {out}"
     # The optimization-study paths: variants (one Settings knob, the physics-only stage), the
     # compile-only memory fit of the study program, all compiled up front on 2 threads.
-    argv += f" --variant u2:unroll=2 --variant phys:stage=physics --variant-batches {legs}=2"
-    argv += f" --fit {legs}=2 --fit-seconds {seconds} --compile-workers 2"
+    argv += f" --variant u2:unroll=2 --variant phys:stage=physics --variant-batches {legs}=1"
+    argv += f" --fit {legs}=1 --fit-seconds {seconds} --compile-workers 2"
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):
         result = bench.run_benchmark(bench.parse_args(argv.split()))

@@ -57,7 +57,9 @@ def small_studies() -> tuple[st.Study, st.Study, st.Study]:
 
 
 @pytest.fixture(scope="module")
-def small_results(tmp_path_factory) -> pathlib.Path:
+def small_results(tmp_path_factory, engine_reference) -> pathlib.Path:
+    # engine_reference: the session's engine program, compiled in this test process (and these
+    # tests on its xdist worker) before the studies reuse it.
     out = tmp_path_factory.mktemp("small-study")
     intact, amputation, baselines = small_studies()
     run = dict(tile=TILE, progress=False)

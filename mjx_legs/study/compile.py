@@ -170,11 +170,12 @@ def compile_program(robot, settings, table, tile, devices, placement) -> list:
     return [_COMPILED[k] for k in keys]
 
 
-def served_by_cache(robot, settings, tile, devices, placement) -> bool:
-    """Whether JAX's persistent cache served any of the program's executables in this
-    process (those are not stored: mjx_legs.study.executables)."""
+def compiled_here(robot, settings, tile, devices, placement) -> bool:
+    """Whether XLA compiled every executable of the program in this process: neither loaded
+    from the store nor served by JAX's persistent cache. Only such executables serialize
+    whole on CPU (mjx_legs.study.executables)."""
     keys = _program_keys(robot, settings, tile, devices, placement)
-    return any(k in _CACHE_SERVED for k in keys)
+    return all(_SOURCE.get(k) == "compiled" and k not in _CACHE_SERVED for k in keys)
 
 
 def program_source(robot, settings, tile, devices, placement) -> str:

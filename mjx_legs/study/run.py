@@ -52,7 +52,7 @@ Execution model
   from a separate run.
 
 Bit-identity rules (the measurements behind them: BENCHMARKS.md, "Bit identity of the engine";
-tests/study/test_run.py and test_compile.py check the CPU ones)
+tests/study/test_run.py checks the CPU ones the engine relies on)
 - On CPU, per-trial bits depend on the compiled batch size (batch 1 differs from 2 and more):
   hence one compiled tile, ``MIN_TILE = 2``, the tile in the chunk key, and a tile chosen
   without regard to the device count. The same single-device executable on several (forced

@@ -1,7 +1,7 @@
 """benchmarks/bench.py and harness.py: the benchmark runs end to end on CPU (nothing here
 checks speed), its options, and its out-of-memory handling.
 
-CI-sized: the 4-legged robot, batch 1 and 2, 10 controller ticks; the smoke run's programs are
+CI-sized: the 4-legged robot, batch 1, 10 controller ticks; the smoke run's programs are
 the session's ``bench_smoke`` (tests/programs.py), reused by the C-engine agreement tests.
 """
 
@@ -33,33 +33,32 @@ def test_harness_runs_end_to_end(bench_smoke):
     mjx = saved["mjx"]
     assert [(r["variant"], r["legs"], r["batch"], r["status"]) for r in mjx] == [
         ("base", LEGS, 1, "ok"),
-        ("base", LEGS, 2, "ok"),
-        ("u2", LEGS, 2, "ok"),
-        ("phys", LEGS, 2, "ok"),
+        ("u2", LEGS, 1, "ok"),
+        ("phys", LEGS, 1, "ok"),
     ]
     for r in mjx:
         for key in ("lower_s", "compile_s", "wall_s", "steps_per_s", "sim_s_per_s", "peak_mb"):
             assert r[key] > 0, key
         assert r["physics_steps"] == SETTINGS.n_ticks * SETTINGS.substeps
     assert mjx[0]["speedup_vs_b1"] == pytest.approx(1.0)
-    for r in mjx[2:]:
+    for r in mjx[1:]:
         assert r["sim_vs_base"] > 0 and r["compile_vs_base"] > 0 and "speedup_vs_b1" not in r
     assert saved["precompile_s"] > 0 and saved["env"]["compile_workers"] == 2
     # Compiled ahead: every program is logged as it finishes, so a run cut short keeps them.
     logged = sorted((e["program"], e["batch"]) for e in saved["compiled"])
-    assert logged == [("base", 1), ("base", 2), ("fit", 2), ("phys", 2), ("u2", 2)]
+    assert logged == [("base", 1), ("fit", 1), ("phys", 1), ("u2", 1)]
     assert all(e["compile_s"] > 0 and e["done_at_s"] > 0 for e in saved["compiled"])
     assert saved["precompile_s"] == max(e["done_at_s"] for e in saved["compiled"])
     [fit] = saved["fit"]
-    assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 2, SECONDS)
+    assert (fit["legs"], fit["batch"], fit["seconds"]) == (LEGS, 1, SECONDS)
     assert fit["compile_s"] > 0
     c = saved["c"]
     assert [(r["workers"], r["batch"]) for r in c] == [(1, 2), (2, 4)]
     assert all(r["steps_per_s"] > 0 and r["first_call_s"] > 0 for r in c)
     [ratio] = saved["ratio"]
     assert ratio["c_workers"] == 2 and ratio["c_steps_per_s"] == c[1]["steps_per_s"]
-    # Over MJX's best base row (variants do not count).
-    best = max(mjx[:2], key=lambda r: r["steps_per_s"])
+    # Over MJX's best base row (variants do not count; over several batches: test_ratio_row).
+    best = mjx[0]
     assert ratio["mjx_batch"] == best["batch"] and ratio["mjx_steps_per_s"] == best["steps_per_s"]
     assert ratio["c_over_mjx"] == pytest.approx(c[1]["steps_per_s"] / best["steps_per_s"])
     assert {r["mode"] for r in saved["agreement"]} == {"adaptive", "fixed"}
@@ -74,13 +73,33 @@ def test_harness_runs_end_to_end(bench_smoke):
 @pytest.mark.slow
 def test_unrolled_substeps_compute_the_same_trial(bench_smoke):
     """Settings.unroll changes the loop structure, not the arithmetic."""
-    args = harness.call_args(harness.bench_robot(LEGS), 2)
-    base = harness.compile_rollout(LEGS, SETTINGS, 2).fn(*args)
-    unrolled = harness.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 2).fn(*args)
+    args = harness.call_args(harness.bench_robot(LEGS), 1)
+    base = harness.compile_rollout(LEGS, SETTINGS, 1).fn(*args)
+    unrolled = harness.compile_rollout(LEGS, dataclasses.replace(SETTINGS, unroll=2), 1).fn(*args)
     for name in ("pos", "o", "load", "alpha"):
         np.testing.assert_allclose(
             getattr(unrolled, name), getattr(base, name), atol=1e-5, err_msg=name
         )
+
+
+def test_ratio_row():
+    """The C engine on its most workers over MJX's base row of the most steps/s at any batch
+    (other robots, failed rows and variants do not count); the fastest row of any variant
+    over the C engine."""
+    mjx = [
+        dict(legs=LEGS, batch=1, variant="base", status="ok", steps_per_s=10.0),
+        dict(legs=LEGS, batch=2, variant="base", status="ok", steps_per_s=30.0),
+        dict(legs=LEGS, batch=4, variant="base", status="oom"),
+        dict(legs=LEGS, batch=2, variant="phys", status="ok", steps_per_s=90.0),
+        dict(legs=6, batch=2, variant="base", status="ok", steps_per_s=500.0),
+    ]
+    c = [dict(legs=LEGS, workers=w, steps_per_s=s) for w, s in ((1, 6.0), (2, 12.0))]
+    row = c_engine.ratio_row(LEGS, dict(mjx=mjx, c=c))
+    assert (row["mjx_batch"], row["mjx_steps_per_s"], row["c_workers"]) == (2, 30.0, 2)
+    assert row["c_over_mjx"] == pytest.approx(0.4) and row["c_1_over_mjx"] == pytest.approx(0.2)
+    assert (row["fastest_variant"], row["fastest_batch"]) == ("phys", 2)
+    assert row["fastest_over_c"] == pytest.approx(7.5)
+    assert c_engine.ratio_row(LEGS, dict(mjx=[], c=c)) == dict(legs=LEGS)
 
 
 def test_parse_variant():

@@ -1,6 +1,7 @@
 """mjx_legs.study.compile: the study program, its record size, isolation of trials in a tile,
-the XLA CPU batch-size property the engine's fixed tile guards against, and (host side) the
-random keys the program derives from the trial table."""
+and (host side) the random keys the program derives from the trial table. (The XLA CPU
+batch-size property the engine's fixed tile guards against is measured, not tested: BENCHMARKS.md,
+"Bit identity of the engine".)"""
 
 import dataclasses
 
@@ -11,14 +12,12 @@ import pytest
 from mjx_legs.core import robots
 from mjx_legs.study import compile as cp
 from mjx_legs.study import plan as pl
-from mjx_legs.study import provenance, store
+from mjx_legs.study import provenance
 from mjx_legs.study import table as tb
 from tests.helpers import small_study
 from tests.programs import ENGINE_STUDY as STUDY
 from tests.programs import ENGINE_TILE as TILE
 from tests.programs import ENGINE_TRIALS as N
-from tests.programs import assert_same_results
-from tests.programs import run_engine as run
 
 
 def test_poisoned_trials_are_flagged_and_never_touch_their_neighbours():
@@ -53,20 +52,6 @@ def test_record_size_formula_matches_the_record():
     record = shapes[1]
     size = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(record))
     assert size == pl.record_bytes(4, settings)
-
-
-@pytest.mark.slow
-def test_xla_cpu_batch_sizes_2_3_5_give_identical_bits(engine_reference, tmp_path):
-    """Documents an XLA CPU property the engine does NOT rely on (it fixes the tile instead).
-
-    Measured here (jax 0.11.2, 2-core CPU): batches 2..7 gave per-trial bits identical to each
-    other; batches 1, 8, 9 and 10 each gave different ones (last-bit, ~1e-7 differences). If
-    this test fails after an upgrade, only the tile-independence of results changed.
-    """
-    for tile in (3, 5):
-        ds = store.load(run(tmp_path / str(tile), tile=tile))
-        assert ds.attrs["tile"] == tile
-        assert_same_results(ds, engine_reference)
 
 
 # --- Host side: the program's keys, nothing compiled -------------------------------------

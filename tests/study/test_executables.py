@@ -33,27 +33,30 @@ def _persistent_cache_off():
         compilation_cache.reset_cache()
 
 
-def test_executable_store_loads_the_same_program_without_tracing(tmp_path, monkeypatch):
+def test_executable_store_loads_the_same_program_without_tracing(
+    engine_reference, tmp_path, monkeypatch
+):
     """mjx_legs.executables: a stored program is loaded instead of traced and compiled, and
     computes the same bits; an unreadable entry is recompiled over, not trusted."""
     monkeypatch.setenv(executables.ENV, str(tmp_path))
     table = tb.expand(STUDY, 4)
-    # The engine's own key for this robot (a RobotSet of the table's bodies), so a program an
-    # earlier test compiled in this process is reused (saved here directly: the engine stores
-    # only programs it compiled itself, see the test below).
+    # The engine's own key for this robot (a RobotSet of the table's bodies), so the session's
+    # engine program (engine_reference, compiled in this process) is reused; saved here
+    # directly, as the engine stores only programs it compiled itself (the test below).
     robot, settings = robots.load_set(4, table.bodies), STUDY.settings()
     devices = jax.local_devices()[:1]
     (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
-    if cp.served_by_cache(robot, settings, TILE, devices, "device"):
-        # JAX's persistent cache served it (another test process compiled it first): it would
-        # serialize without its host functions, so compile it here, bypassing that cache and
-        # the in-memory ones (a new jit, whose lowering XLA has not compiled in this process).
+    if not cp.compiled_here(robot, settings, TILE, devices, "device"):
+        # An earlier test loaded it from a store, or JAX's persistent cache served it (another
+        # test process compiled it first): it would serialize without its host functions, so
+        # compile it here, bypassing that cache and the in-memory ones (a new jit, whose
+        # lowering XLA has not compiled in this process).
         for table_of_programs in ("_COMPILED", "_SOURCE", "_CACHE_SERVED"):
             monkeypatch.setattr(cp, table_of_programs, type(getattr(cp, table_of_programs))())
         monkeypatch.setattr(cp, "program", cp.program.__wrapped__)
         with _persistent_cache_off():
             (exe,) = cp.compile_program(robot, settings, table, TILE, devices, "device")
-        assert not cp.served_by_cache(robot, settings, TILE, devices, "device")
+        assert cp.compiled_here(robot, settings, TILE, devices, "device")
     args = cp._args(table, np.arange(TILE))
     name = cp._store_name(robot, settings, TILE, "device", (devices[0].id,), args, devices[0])
     assert executables.save(name, exe) == tmp_path / f"{name}.exe"
