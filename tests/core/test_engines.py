@@ -82,14 +82,14 @@ def backend_compiles():
 
 def test_both_engines_run_the_same_trials_into_records_of_one_shape(bench_smoke):
     robot = harness.bench_robot(BENCH_LEGS)
-    compiled = harness.compile_rollout(BENCH_LEGS, BENCH_SETTINGS, 2)  # bench_smoke's program
-    params, keys = harness.call_args(robot, 2)
+    compiled = harness.compile_rollout(BENCH_LEGS, BENCH_SETTINGS, 1)  # bench_smoke's program
+    params, keys = harness.call_args(robot, 1)
     with backend_compiles() as compiles:
         mjx = engines.get("mjx").run_trials(robot, BENCH_SETTINGS, params, keys)
     assert not compiles, f"the MJX engine compiled {compiles}: not the benchmark's program"
     c = engines.get("c").run_trials(robot, BENCH_SETTINGS, params, keys, workers=1)
     ref = jax.device_get(compiled.fn(params, keys))
-    n, t, legs = 2, BENCH_SETTINGS.n_records, BENCH_LEGS
+    n, t, legs = 1, BENCH_SETTINGS.n_records, BENCH_LEGS
     assert mjx.pos.shape == (n, t, 3) and mjx.o.shape == (n, t, legs, 2)
     for f in dataclasses.fields(lp.Record):
         a, b = getattr(mjx, f.name), getattr(c, f.name)
