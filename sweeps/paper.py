@@ -44,7 +44,7 @@ from mjx_legs.study import spec as st
 from mjx_legs.study import table as tb
 
 # The study parameters this driver sets in every kind (options generated from the schema).
-PARAMETERS = ("robots", "seconds", "save_series", "engine", "physics")
+PARAMETERS = ("robots", "seconds", "save_series", "engine", "physics", "trials")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -54,9 +54,6 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--kinds", default=",".join(presets.KINDS), help="comma-separated, in this order"
     )
     ap.add_argument("--tile", type=int, help="trials per device and call, for every robot")
-    ap.add_argument(
-        "--trials", type=int, help="trials of every group of every kind (default: the preset's)"
-    )
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/paper"))
     ap.add_argument("--separate", action="store_true", help="run each kind alone (more calls)")
     ap.add_argument(
@@ -84,14 +81,13 @@ def studies(args: argparse.Namespace) -> list[st.Study]:
         raise schema.StudyError("--kinds: baselines need intact (their fixed alpha comes from it)")
     if "baselines" in kinds and kinds.index("baselines") < kinds.index("intact"):
         raise schema.StudyError("--kinds: intact must run before baselines")
-    for flag, value in (("--tile", args.tile), ("--trials", args.trials)):
-        if value is not None and value < 1:
-            raise schema.StudyError(f"{flag} = {value}: a whole number >= 1")
+    if args.tile is not None and args.tile < 1:
+        raise schema.StudyError(f"--tile = {args.tile}: a whole number >= 1")
     # Each kind's preset with the parameters given, as its own sweep script builds it.
-    plan = [options.apply(presets.preset(args.preset, k), args) for k in kinds]
-    if args.trials:
-        plan = [presets.with_trials(s, args.trials) for s in plan]
-    return [validation.validate(s, "command line") for s in plan]
+    return [
+        validation.validate(options.apply(presets.preset(args.preset, k), args), "command line")
+        for k in kinds
+    ]
 
 
 def steps(plan: list[st.Study], separate: bool = False) -> list[list[st.Study]]:

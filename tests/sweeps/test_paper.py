@@ -49,7 +49,7 @@ def test_paper_driver_runs_every_kind_on_one_program(engine_reference, tmp_path)
         (["--kinds", "baselines,intact"], "intact must run before baselines"),
         (["--robots", "5"], "5"),
         (["--tile", "0"], "--tile = 0"),
-        (["--trials", "0"], "--trials = 0"),
+        (["--trials", "0"], "trials = 0: an integer >= 1"),
     ],
 )
 def test_paper_driver_rejects_bad_input_before_compiling(argv, says, monkeypatch, capsys):
