@@ -167,9 +167,13 @@ def _cold_result(saved: pathlib.Path, result: dict) -> dict:
     return cold
 
 
-def timed(timing: dict) -> dict:
-    """What a run timed, from one process's timing file: model, substeps, engine, physics, card."""
-    return dict(timing.get("study", {}), device=timing["device"], platform=timing.get("platform"))
+def timed(timings: list[dict]) -> dict:
+    """What a run timed, from its processes' timing files: model, substeps, engine, physics and
+    card (the first process's), and the robots of all of them."""
+    first = timings[0]
+    robots = sorted({n for t in timings for n in t.get("study", {}).get("robots", [])})
+    return dict(first.get("study", {}), robots=robots, device=first["device"],
+                platform=first.get("platform"))  # fmt: skip
 
 
 def main(argv=None) -> dict:
@@ -228,7 +232,7 @@ def main(argv=None) -> dict:
         args.out.mkdir(parents=True, exist_ok=True)
         with service() as env:
             result["cold"] = run_paper(args.out / "cold", cache, extra, use_store, per_robot, env)
-        result["timed"] = timed(next(iter(result["cold"]["processes"].values()))["timing"])
+        result["timed"] = timed([p["timing"] for p in result["cold"]["processes"].values()])
         save()
     if args.stage == "cold":
         print(f"\ncold run: {result['cold']['wall_s']:.1f} s (then --stage warm)")
