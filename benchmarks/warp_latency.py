@@ -22,7 +22,11 @@ for each robot at one batch (ms per batched step = wall s of one call / physics 
 
 Each row also counts, in the compiled program's text, the instructions a step's loop carries:
 custom calls (Warp's FFI calls), copies and while loops. Rows are printed as they finish and
-written to ``--out`` (JSON) with the device and versions. Needs warp-lang and a GPU.
+written to ``--out`` (JSON) with the device and versions. Needs warp-lang and, for timings
+that mean anything, a GPU. ``--launches`` instead counts the kernel launches of one MuJoCo
+Warp step per robot (:func:`launch_counts`; on any device, a CPU included):
+
+    python -m benchmarks.warp_latency --robots 4,6,8,20 --launches
 """
 
 from __future__ import annotations
@@ -66,6 +70,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="name:flag=value[,flag=value]: XLA options of an extra row (repeatable)",
     )
     ap.add_argument("--budget-s", type=float, default=1e9, help="no new row after this")
+    ap.add_argument(
+        "--launches",
+        action="store_true",
+        help="count Warp's kernel launches per physics step (any device; nothing is timed)",
+    )
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/warp_latency.json"))
     args = ap.parse_args(argv)
     args.robots = [int(r) for r in args.robots.split(",")]
@@ -200,9 +209,57 @@ def row(n_legs: int, program: str, unroll: int, mode: str, options: dict, args) 
     return rows
 
 
+def launch_counts(n_legs: int, worlds: int = 4) -> dict:
+    """Kernel launches of one MuJoCo Warp step of the robot's default model (the study's
+    settings, physics "warp"), by kernel: ``warp.launch`` and ``warp.launch_tiled`` wrapped
+    while ``mujoco_warp.step`` runs once, after a first step that compiles the kernels.
+
+    Launches whose work is empty still count: they are nodes of the step's CUDA graph. Where
+    the solver's loops run on the host (a CPU device), their launches are counted per
+    iteration executed from the stand pose.
+    """
+    import collections
+
+    import mujoco
+    import warp as wp
+    from mujoco.mjx.third_party import mujoco_warp as mjw
+
+    robot = harness.bench_robot(n_legs)
+    m = lp.physics_model(robot, lp.Settings(physics="warp"))
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.stand_qpos
+    counts: collections.Counter = collections.Counter()
+    wrapped = {name: getattr(wp, name) for name in ("launch", "launch_tiled")}
+
+    def counting(name):
+        def launch(kernel, *a, **k):
+            counts[getattr(kernel, "key", str(kernel))] += 1
+            return wrapped[name](kernel, *a, **k)
+
+        return launch
+
+    ncon, nefc = warp_physics.warp_capacity(m)  # the study's capacities: nothing overflows
+    mw = mjw.put_model(m)
+    dw = mjw.put_data(m, d, nworld=worlds, naconmax=worlds * ncon, njmax=nefc)
+    mjw.step(mw, dw)  # compiles (or loads) the kernels
+    try:
+        for name in wrapped:
+            setattr(wp, name, counting(name))
+        mjw.step(mw, dw)
+    finally:
+        for name, f in wrapped.items():
+            setattr(wp, name, f)
+    return dict(legs=n_legs, nv=m.nv, launches=sum(counts.values()), kernels=len(counts),
+                most=counts.most_common(5))  # fmt: skip
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
     warp_physics.require_warp()
+    if args.launches:
+        for n_legs in args.robots:
+            print(json.dumps(launch_counts(n_legs)), flush=True)
+        return
     start = time.perf_counter()
     rows: list[dict] = []
     out = dict(environment=harness.environment(), args=vars(args) | {"out": str(args.out)})

@@ -161,7 +161,8 @@ def stats_program(n_legs: int, settings: lp.Settings, physics: str, batch: int):
     model, servo law, sensing and controllers), stepping a batched Data itself so that every
     physics step's solver iterations and contact counts can be read."""
     robot = harness.bench_robot(n_legs)
-    m = lp.physics_model(robot, settings)
+    # the physics' own model: under Warp, physics_model takes the sparse path above nv = 60
+    m = lp.physics_model(robot, dataclasses.replace(settings, physics=physics))
     mx = mjx.put_model(m, impl=physics)
     if physics == "warp":
         from mujoco.mjx.third_party.mujoco_warp import OverflowType
