@@ -36,6 +36,7 @@ def test_paper_wall_times_cold_and_warm_runs(tmp_path):
     timed = saved["timed"]
     assert (timed["engine"], timed["physics"], timed["model"]) == ("mjx", "jax", "lab")
     assert timed["substeps"] == 64 and timed["platform"] == "cpu" and timed["device"]
+    assert timed["robots"] == [LEGS]
     # The cold run filled the persistent cache and the executables store; the warm run loaded
     # its program from the store, and its results are the same bits.
     assert saved["cold"]["cache_files"] > 0
@@ -96,3 +97,13 @@ def test_the_mps_daemon_is_started_for_the_run_and_stopped_after(tmp_path, monke
     assert env["CUDA_MPS_PIPE_DIRECTORY"] == pipe
     control = "/bin/nvidia-cuda-mps-control"
     assert calls == [([control, "-d"], None, pipe), ([control], "quit\n", pipe)]
+
+
+def test_what_was_timed_names_the_robots_of_every_process():
+    from benchmarks import paper_wall
+
+    study = dict(model="lab", substeps=64, engine="mjx", physics="warp")
+    timings = [
+        dict(device="GPU", platform="gpu", study=dict(study, robots=[n])) for n in (20, 4, 6)
+    ]
+    assert paper_wall.timed(timings) == dict(study, robots=[4, 6, 20], device="GPU", platform="gpu")
