@@ -58,6 +58,13 @@ def _static_difference(a, b, path: str = "model") -> str | None:
         return None
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return None if np.array_equal(a, b) else path
+    if isinstance(a, tuple | list):  # MJX-Warp keeps some static fields as tuples of arrays
+        if not isinstance(b, tuple | list) or len(a) != len(b):
+            return path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            if found := _static_difference(x, y, f"{path}[{i}]"):
+                return found
+        return None
     return None if a == b else path
 
 

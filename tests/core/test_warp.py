@@ -80,3 +80,43 @@ def test_warp_closed_loop_agrees_with_jax_on_the_first_ticks():
     one = jax.jit(ro.make_rollout(robot, dataclasses.replace(SETTINGS, physics="warp")))
     r0 = jax.device_get(one(jax.tree.map(lambda x: x[0], params), keys[0]))
     np.testing.assert_allclose(r0.pos, w.pos[0], atol=1e-5)
+
+
+@dataclasses.dataclass
+class _Static:
+    tree: tuple
+
+
+def test_static_fields_held_as_tuples_of_arrays_are_compared_element_by_element():
+    # MJX-Warp's Model keeps some static fields (its _impl.body_tree) as tuples of arrays
+    a = _Static(tree=(np.arange(3), np.arange(2)))
+    assert ro._static_difference(a, _Static(tree=(np.arange(3), np.arange(2)))) is None
+    b = _Static(tree=(np.arange(3), np.arange(2) + 1))
+    assert ro._static_difference(a, b) == "model.tree[1]"
+    assert ro._static_difference(a, _Static(tree=(np.arange(3),))) == "model.tree"
+
+
+@needs_warp
+@pytest.mark.slow
+def test_body_variants_share_one_warp_program_where_warp_batches_what_differs():
+    """Variants that differ only in fields MuJoCo Warp batches per world (the lab's foot
+    contact: geom_solref) run in one program, each trial as its variant alone; variants whose
+    difference Warp holds static (the as-written legs: dof_length) are refused naming it."""
+    settings = dataclasses.replace(SETTINGS, physics="warp")
+    variants = ("lab", "lab-contact")
+    rset = robots.load_set(4, variants)
+    params = jax.tree.map(
+        lambda *x: np.stack(x),
+        *[lp.default_params(rset, body=float(i), noise_std=0.0) for i in range(len(variants))],
+    )
+    keys = jax.vmap(jax.random.key)(np.arange(len(variants)))
+    rec = jax.device_get(jax.jit(jax.vmap(ro.make_rollout(rset, settings)))(params, keys))
+    for i, v in enumerate(variants):
+        alone = robots.load_set(4, [v])
+        p = jax.tree.map(lambda x: x[None], lp.default_params(alone, noise_std=0.0))
+        one = jax.device_get(
+            jax.jit(jax.vmap(ro.make_rollout(alone, settings)))(p, keys[i : i + 1])
+        )
+        np.testing.assert_array_equal(rec.pos[i], one.pos[0], err_msg=v)
+    with pytest.raises(ValueError, match=r"static MJX field model\._impl\.dof_length"):
+        ro.make_rollout(robots.load_set(4, ("lab", "as_written")), settings)
