@@ -57,7 +57,8 @@ OPEN_LOOP_JITTER = 0.02
 SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(lp.Settings))
 
 
-def _value(text: str):
+def parse_value(text: str):
+    """A command-line value: a bool (true/on/yes, false/off/no), an int, a float, else the text."""
     low = text.lower()
     if low in ("true", "on", "yes"):
         return True
@@ -85,7 +86,7 @@ def parse_variant(text: str) -> Variant:
         key = key.strip()
         if not eq:
             raise ValueError(f"--variant {text!r}: {item!r} is not key=value")
-        value = _value(raw.strip())
+        value = parse_value(raw.strip())
         if key in SETTINGS_FIELDS:
             settings.append((key, value))
         elif key == "matmul_precision":

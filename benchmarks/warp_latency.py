@@ -47,7 +47,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from benchmarks import harness
-from benchmarks.variants import OPEN_LOOP_AMPLITUDE, OPEN_LOOP_HZ, base_options
+from benchmarks.variants import OPEN_LOOP_AMPLITUDE, OPEN_LOOP_HZ, base_options, parse_value
 from mjx_legs.core import loop as lp
 from mjx_legs.core import rollout, warp_physics
 
@@ -90,12 +90,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         pairs = [f.split("=", 1) for f in re.split(r",(?=\w+=)", flags) if f]
         if not name or not pairs or any(len(p) != 2 for p in pairs):
             ap.error(f"--option-set {text!r}: expected name:flag=value[,flag=value]")
-        args.option_sets[name] = tuple((k, _value(v)) for k, v in pairs)
+        args.option_sets[name] = tuple((k, parse_value(v)) for k, v in pairs)
     return args
-
-
-def _value(text: str):
-    return {"true": True, "false": False}.get(text.lower(), int(text) if text.isdigit() else text)
 
 
 @contextlib.contextmanager
